@@ -1,0 +1,101 @@
+"""The job bus: a Redis Stream with a consumer group in deployments, a thread-safe queue in
+``ovsg serve``. A job is acknowledged only when its scene is ``ready`` or ``failed``; jobs a dead
+worker left pending are reclaimed by the next worker after ``reclaim_idle_ms``."""
+
+from __future__ import annotations
+
+import abc
+import itertools
+import queue
+from dataclasses import dataclass
+
+import redis
+
+from . import keys
+from .schemas import IngestJob
+
+
+@dataclass
+class Delivery:
+    id: str
+    job: IngestJob
+
+
+class JobQueue(abc.ABC):
+    @abc.abstractmethod
+    def submit(self, job: IngestJob) -> str: ...
+
+    @abc.abstractmethod
+    def claim(self, consumer: str, block_ms: int = 1000) -> Delivery | None: ...
+
+    @abc.abstractmethod
+    def ack(self, delivery_id: str) -> None: ...
+
+    def close(self) -> None:  # noqa: B027 - optional hook
+        pass
+
+
+class LocalJobQueue(JobQueue):
+    def __init__(self) -> None:
+        self._q: queue.Queue[Delivery] = queue.Queue()
+        self._ids = itertools.count(1)
+
+    def submit(self, job: IngestJob) -> str:
+        d = Delivery(str(next(self._ids)), job)
+        self._q.put(d)
+        return d.id
+
+    def claim(self, consumer: str, block_ms: int = 1000) -> Delivery | None:
+        try:
+            return self._q.get(timeout=block_ms / 1000)
+        except queue.Empty:
+            return None
+
+    def ack(self, delivery_id: str) -> None:
+        pass
+
+
+class RedisJobQueue(JobQueue):
+    def __init__(self, url: str, reclaim_idle_ms: int = 15 * 60 * 1000):
+        self.r = redis.Redis.from_url(url)
+        self.reclaim_idle_ms = reclaim_idle_ms
+        self._group_ready = False
+
+    def _ensure_group(self) -> None:
+        if self._group_ready:
+            return
+        try:
+            self.r.xgroup_create(keys.JOBS_STREAM, keys.JOBS_GROUP, id="0", mkstream=True)
+        except redis.ResponseError as e:
+            if "BUSYGROUP" not in str(e):
+                raise
+        self._group_ready = True
+
+    def submit(self, job: IngestJob) -> str:
+        self._ensure_group()
+        return self.r.xadd(keys.JOBS_STREAM, {"job": job.model_dump_json()}).decode()
+
+    def claim(self, consumer: str, block_ms: int = 1000) -> Delivery | None:
+        self._ensure_group()
+        # First take over jobs that another worker claimed and never acknowledged (it died).
+        _, stale, _ = self.r.xautoclaim(
+            keys.JOBS_STREAM, keys.JOBS_GROUP, consumer, min_idle_time=self.reclaim_idle_ms, count=1
+        )
+        entries = stale
+        if not entries:
+            resp = self.r.xreadgroup(keys.JOBS_GROUP, consumer, {keys.JOBS_STREAM: ">"}, count=1, block=block_ms)
+            entries = resp[0][1] if resp else []
+        if not entries:
+            return None
+        msg_id, fields = entries[0]
+        job = IngestJob.model_validate_json(fields[b"job"])
+        return Delivery(msg_id.decode(), job)
+
+    def ack(self, delivery_id: str) -> None:
+        pipe = self.r.pipeline(transaction=True)
+        pipe.xack(keys.JOBS_STREAM, keys.JOBS_GROUP, delivery_id)
+        pipe.xdel(keys.JOBS_STREAM, delivery_id)
+        pipe.execute()
+
+    def close(self) -> None:
+        self.r.close()

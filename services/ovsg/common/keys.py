@@ -1,0 +1,48 @@
+"""The one place Redis keys are built.
+
+Every per-scene key carries the scene id in a hash tag (``{scene_id}``) so that a Redis Cluster
+puts all keys of one scene in one slot and shards scenes across nodes.
+"""
+
+from __future__ import annotations
+
+import re
+
+from .errors import InvalidInput
+
+PREFIX = "ovsg"
+SCENES_INDEX = f"{PREFIX}:scenes"  # sorted set: scene id -> created_at
+JOBS_STREAM = f"{PREFIX}:jobs"
+JOBS_GROUP = "ingestion"
+
+_SCENE_ID = re.compile(r"^[a-z0-9][a-z0-9_-]{0,63}$")
+_ARTIFACT = re.compile(r"^[A-Za-z0-9_.-]+(/[A-Za-z0-9_.-]+)?$")
+
+
+def check_scene_id(scene_id: str) -> str:
+    if not _SCENE_ID.match(scene_id):
+        raise InvalidInput(f"invalid scene id {scene_id!r}: lower-case letters, digits, '-' and '_' only")
+    return scene_id
+
+
+def check_artifact_name(name: str) -> str:
+    if not _ARTIFACT.match(name) or ".." in name:
+        raise InvalidInput(f"invalid artifact name {name!r}")
+    return name
+
+
+def scene_record(scene_id: str) -> str:
+    return f"{PREFIX}:scene:{{{check_scene_id(scene_id)}}}:record"
+
+
+def scene_artifact(scene_id: str, name: str) -> str:
+    return f"{PREFIX}:scene:{{{check_scene_id(scene_id)}}}:artifact:{check_artifact_name(name)}"
+
+
+def scene_artifact_index(scene_id: str) -> str:
+    return f"{PREFIX}:scene:{{{check_scene_id(scene_id)}}}:artifacts"
+
+
+def text_embedding_cache(model: str) -> str:
+    """Hash text -> float32 bytes, one per model (the model name is the hash tag)."""
+    return f"{PREFIX}:textcache:{{{model}}}"

@@ -1,0 +1,94 @@
+"""Pydantic models shared by the services: per-scene parameters, scene records, object nodes."""
+
+from __future__ import annotations
+
+import enum
+import time
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+
+class SceneStatus(str, enum.Enum):
+    queued = "queued"
+    running = "running"
+    ready = "ready"
+    failed = "failed"
+
+
+class Stage(str, enum.Enum):
+    loading = "loading"
+    mapping = "mapping"
+    segmenting = "segmenting"
+    encoding = "encoding"
+    finalizing = "finalizing"
+
+
+class SceneParams(BaseModel):
+    """Per-scene parameters, sent as the ``params`` JSON form field of an upload."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    stride: int = Field(1, ge=1, le=1000, description="Use every stride-th frame.")
+    voxel_size: float = Field(0.02, gt=0.001, le=0.5, description="Fusion voxel size in metres.")
+    depth_trunc: float = Field(4.0, gt=0.1, le=50.0, description="Depth beyond this (m) is ignored.")
+    knn: int = Field(100, ge=3, le=500, description="Neighbours for normals and region growing.")
+    smoothness_rad: float = Field(0.05, gt=0.0, le=3.15, description="Region growing normal angle.")
+    curvature: float = Field(1.0, gt=0.0, description="Region growing curvature threshold.")
+    min_segment_points: int = Field(50, ge=1, description="Smaller segments stay unassigned.")
+    crop_scale: float = Field(1.5, gt=0.1, le=10.0, description="2D bbox scale around a segment.")
+    max_views: int | None = Field(None, ge=1, description="Views per object; None keeps all.")
+    min_visible_pixels: int = Field(20, ge=1, description="A view needs this many visible points.")
+    entropy_prompts: list[str] | None = Field(None, description="Entropy prompt list; None: default.")
+    label_prompts: list[str] | None = Field(None, description="Label prompt list; None: default.")
+    selection: str = Field("min_entropy", description="Per-object feature selection strategy.")
+
+    @field_validator("entropy_prompts", "label_prompts")
+    @classmethod
+    def _non_empty_prompts(cls, v: list[str] | None) -> list[str] | None:
+        if v is not None:
+            v = [p.strip() for p in v if p and p.strip()]
+            if not v:
+                raise ValueError("prompt list must contain at least one non-empty prompt")
+        return v
+
+
+class SceneRecord(BaseModel):
+    """The status record of a scene; the one thing kept for a failed scene."""
+
+    id: str
+    name: str = ""
+    status: SceneStatus = SceneStatus.queued
+    stage: Stage | None = None
+    progress: float = 0.0
+    error: str | None = None
+    format: str | None = None
+    params: SceneParams = Field(default_factory=SceneParams)
+    stats: dict[str, float | int | str] = Field(default_factory=dict)
+    created_at: float = Field(default_factory=time.time)
+    updated_at: float = Field(default_factory=time.time)
+
+
+class BestView(BaseModel):
+    frame: int
+    bbox: list[float]  # x0, y0, x1, y1 in the frame's pixels
+
+
+class ObjectNode(BaseModel):
+    id: int
+    label: str
+    label_score: float
+    n_points: int
+    centroid: list[float]
+    aabb_min: list[float]
+    aabb_max: list[float]
+    best_view: BestView | None
+    entropy: float | None
+    n_views: int = 0
+
+
+class IngestJob(BaseModel):
+    """What the query API puts on the job bus for one upload."""
+
+    scene_id: str
+    upload_path: str
+    attempt: int = 0

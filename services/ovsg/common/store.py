@@ -1,0 +1,218 @@
+"""Scene store: status records and per-scene artifacts (bytes), behind one interface.
+
+``RedisStore`` is used in deployments, ``LocalStore`` (a directory) by ``ovsg serve``. Both are
+exercised by the same tests. Artifacts are opaque bytes; their names and encodings live in
+``ovsg.common.artifacts`` so that writers and readers agree.
+"""
+
+from __future__ import annotations
+
+import abc
+import json
+import os
+import shutil
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import redis
+
+from . import keys
+from .errors import NotFound
+from .schemas import SceneRecord
+
+
+class Store(abc.ABC):
+    # --- scene records -----------------------------------------------------------------------
+    @abc.abstractmethod
+    def put_scene(self, record: SceneRecord) -> None: ...
+
+    @abc.abstractmethod
+    def get_scene(self, scene_id: str) -> SceneRecord | None: ...
+
+    @abc.abstractmethod
+    def list_scenes(self) -> list[SceneRecord]: ...
+
+    def require_scene(self, scene_id: str) -> SceneRecord:
+        rec = self.get_scene(scene_id)
+        if rec is None:
+            raise NotFound(f"scene {scene_id!r} does not exist")
+        return rec
+
+    def update_scene(self, scene_id: str, **fields: Any) -> SceneRecord:
+        """Read-modify-write of a record; one writer per scene (its ingestion job) at a time."""
+        rec = self.require_scene(scene_id)
+        data = rec.model_dump()
+        data.update(fields)
+        data["updated_at"] = time.time()
+        new = SceneRecord.model_validate(data)
+        self.put_scene(new)
+        return new
+
+    # --- artifacts -----------------------------------------------------------------------------
+    @abc.abstractmethod
+    def put_artifacts(self, scene_id: str, artifacts: dict[str, bytes]) -> None:
+        """Write several artifacts at once (atomically in Redis)."""
+
+    @abc.abstractmethod
+    def get_artifact(self, scene_id: str, name: str) -> bytes | None: ...
+
+    @abc.abstractmethod
+    def list_artifacts(self, scene_id: str) -> list[str]: ...
+
+    @abc.abstractmethod
+    def delete_artifacts(self, scene_id: str) -> None:
+        """Remove everything of a scene except its status record."""
+
+    @abc.abstractmethod
+    def delete_scene(self, scene_id: str) -> bool:
+        """Remove everything of a scene; False when it did not exist."""
+
+    def ping(self) -> bool:
+        return True
+
+    def close(self) -> None:  # noqa: B027 - optional hook
+        pass
+
+
+class RedisStore(Store):
+    def __init__(self, url: str):
+        self.url = url
+        self.r = redis.Redis.from_url(url)
+
+    def ping(self) -> bool:
+        return bool(self.r.ping())
+
+    def close(self) -> None:
+        self.r.close()
+
+    def put_scene(self, record: SceneRecord) -> None:
+        pipe = self.r.pipeline(transaction=False)
+        pipe.set(keys.scene_record(record.id), record.model_dump_json())
+        pipe.zadd(keys.SCENES_INDEX, {record.id: record.created_at})
+        pipe.execute()
+
+    def get_scene(self, scene_id: str) -> SceneRecord | None:
+        raw = self.r.get(keys.scene_record(scene_id))
+        return SceneRecord.model_validate_json(raw) if raw else None
+
+    def list_scenes(self) -> list[SceneRecord]:
+        ids = [i.decode() for i in self.r.zrange(keys.SCENES_INDEX, 0, -1)]
+        if not ids:
+            return []
+        raws = self.r.mget([keys.scene_record(i) for i in ids])
+        return [SceneRecord.model_validate_json(raw) for raw in raws if raw]
+
+    def put_artifacts(self, scene_id: str, artifacts: dict[str, bytes]) -> None:
+        pipe = self.r.pipeline(transaction=True)
+        for name, data in artifacts.items():
+            pipe.set(keys.scene_artifact(scene_id, name), data)
+            pipe.sadd(keys.scene_artifact_index(scene_id), name)
+        pipe.execute()
+
+    def get_artifact(self, scene_id: str, name: str) -> bytes | None:
+        return self.r.get(keys.scene_artifact(scene_id, name))
+
+    def list_artifacts(self, scene_id: str) -> list[str]:
+        return sorted(n.decode() for n in self.r.smembers(keys.scene_artifact_index(scene_id)))
+
+    def delete_artifacts(self, scene_id: str) -> None:
+        names = self.list_artifacts(scene_id)
+        pipe = self.r.pipeline(transaction=True)
+        for name in names:
+            pipe.delete(keys.scene_artifact(scene_id, name))
+        pipe.delete(keys.scene_artifact_index(scene_id))
+        pipe.execute()
+
+    def delete_scene(self, scene_id: str) -> bool:
+        existed = self.r.exists(keys.scene_record(scene_id)) > 0
+        self.delete_artifacts(scene_id)
+        pipe = self.r.pipeline(transaction=True)
+        pipe.delete(keys.scene_record(scene_id))
+        pipe.zrem(keys.SCENES_INDEX, scene_id)
+        pipe.execute()
+        return existed
+
+
+class LocalStore(Store):
+    """A directory: ``scenes/<id>/record.json`` and ``scenes/<id>/artifacts/<name>``.
+
+    Files are written to a temporary name and renamed, so a reader never sees half a file.
+    """
+
+    def __init__(self, root: str | os.PathLike[str]):
+        self.root = Path(root)
+        (self.root / "scenes").mkdir(parents=True, exist_ok=True)
+        self._lock = threading.Lock()
+
+    def _scene_dir(self, scene_id: str) -> Path:
+        return self.root / "scenes" / keys.check_scene_id(scene_id)
+
+    def _write_atomic(self, path: Path, data: bytes) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+
+    def put_scene(self, record: SceneRecord) -> None:
+        self._write_atomic(self._scene_dir(record.id) / "record.json", record.model_dump_json().encode())
+
+    def get_scene(self, scene_id: str) -> SceneRecord | None:
+        path = self._scene_dir(scene_id) / "record.json"
+        try:
+            return SceneRecord.model_validate_json(path.read_bytes())
+        except FileNotFoundError:
+            return None
+
+    def list_scenes(self) -> list[SceneRecord]:
+        records = []
+        for d in (self.root / "scenes").iterdir():
+            rec = self.get_scene(d.name) if (d / "record.json").exists() else None
+            if rec is not None:
+                records.append(rec)
+        return sorted(records, key=lambda r: r.created_at)
+
+    def _artifact_path(self, scene_id: str, name: str) -> Path:
+        return self._scene_dir(scene_id) / "artifacts" / keys.check_artifact_name(name)
+
+    def put_artifacts(self, scene_id: str, artifacts: dict[str, bytes]) -> None:
+        with self._lock:
+            for name, data in artifacts.items():
+                self._write_atomic(self._artifact_path(scene_id, name), data)
+
+    def get_artifact(self, scene_id: str, name: str) -> bytes | None:
+        try:
+            return self._artifact_path(scene_id, name).read_bytes()
+        except FileNotFoundError:
+            return None
+
+    def list_artifacts(self, scene_id: str) -> list[str]:
+        base = self._scene_dir(scene_id) / "artifacts"
+        if not base.exists():
+            return []
+        return sorted(
+            str(p.relative_to(base)) for p in base.rglob("*") if p.is_file() and not p.name.startswith(".tmp-")
+        )
+
+    def delete_artifacts(self, scene_id: str) -> None:
+        shutil.rmtree(self._scene_dir(scene_id) / "artifacts", ignore_errors=True)
+
+    def delete_scene(self, scene_id: str) -> bool:
+        d = self._scene_dir(scene_id)
+        existed = (d / "record.json").exists()
+        shutil.rmtree(d, ignore_errors=True)
+        return existed
+
+
+def open_store(url_or_path: str) -> Store:
+    """``redis://...`` gives a RedisStore, anything else is a directory for a LocalStore."""
+    if url_or_path.startswith(("redis://", "rediss://", "unix://")):
+        return RedisStore(url_or_path)
+    return LocalStore(url_or_path)
+
+
+def dumps_json(obj: Any) -> bytes:
+    return json.dumps(obj, separators=(",", ":")).encode()

@@ -1,0 +1,41 @@
+from google.protobuf.internal import containers as _containers
+from google.protobuf import descriptor as _descriptor
+from google.protobuf import message as _message
+from collections.abc import Iterable as _Iterable, Mapping as _Mapping
+from typing import ClassVar as _ClassVar, Optional as _Optional, Union as _Union
+
+DESCRIPTOR: _descriptor.FileDescriptor
+
+class SearchRequest(_message.Message):
+    __slots__ = ("scene_id", "text", "top_k")
+    SCENE_ID_FIELD_NUMBER: _ClassVar[int]
+    TEXT_FIELD_NUMBER: _ClassVar[int]
+    TOP_K_FIELD_NUMBER: _ClassVar[int]
+    scene_id: str
+    text: str
+    top_k: int
+    def __init__(self, scene_id: _Optional[str] = ..., text: _Optional[str] = ..., top_k: _Optional[int] = ...) -> None: ...
+
+class SearchHit(_message.Message):
+    __slots__ = ("object_id", "score", "label", "n_points", "centroid", "aabb_min", "aabb_max")
+    OBJECT_ID_FIELD_NUMBER: _ClassVar[int]
+    SCORE_FIELD_NUMBER: _ClassVar[int]
+    LABEL_FIELD_NUMBER: _ClassVar[int]
+    N_POINTS_FIELD_NUMBER: _ClassVar[int]
+    CENTROID_FIELD_NUMBER: _ClassVar[int]
+    AABB_MIN_FIELD_NUMBER: _ClassVar[int]
+    AABB_MAX_FIELD_NUMBER: _ClassVar[int]
+    object_id: int
+    score: float
+    label: str
+    n_points: int
+    centroid: _containers.RepeatedScalarFieldContainer[float]
+    aabb_min: _containers.RepeatedScalarFieldContainer[float]
+    aabb_max: _containers.RepeatedScalarFieldContainer[float]
+    def __init__(self, object_id: _Optional[int] = ..., score: _Optional[float] = ..., label: _Optional[str] = ..., n_points: _Optional[int] = ..., centroid: _Optional[_Iterable[float]] = ..., aabb_min: _Optional[_Iterable[float]] = ..., aabb_max: _Optional[_Iterable[float]] = ...) -> None: ...
+
+class SearchReply(_message.Message):
+    __slots__ = ("results",)
+    RESULTS_FIELD_NUMBER: _ClassVar[int]
+    results: _containers.RepeatedCompositeFieldContainer[SearchHit]
+    def __init__(self, results: _Optional[_Iterable[_Union[SearchHit, _Mapping]]] = ...) -> None: ...
