@@ -1,6 +1,7 @@
 """Typed interfaces services use to call each other.
 
-In deployments these are implemented by the gRPC clients in ``ovsg.common.clients``; in
+In deployments these are implemented by the gRPC clients ``ovsg.common.encoder_client`` and
+``ovsg.common.selection_client``; in
 ``ovsg serve`` the service objects themselves are passed in (in-process calls, same types).
 """
 

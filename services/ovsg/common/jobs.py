@@ -31,6 +31,9 @@ class JobQueue(abc.ABC):
     @abc.abstractmethod
     def ack(self, delivery_id: str) -> None: ...
 
+    def touch(self, delivery_id: str, consumer: str) -> None:  # noqa: B027 - optional hook
+        """Tell the bus the job is still being worked on (keeps it from being reclaimed)."""
+
     def close(self) -> None:  # noqa: B027 - optional hook
         pass
 
@@ -90,6 +93,11 @@ class RedisJobQueue(JobQueue):
         msg_id, fields = entries[0]
         job = IngestJob.model_validate_json(fields[b"job"])
         return Delivery(msg_id.decode(), job)
+
+    def touch(self, delivery_id: str, consumer: str) -> None:
+        # XCLAIM by the owner with min idle 0 resets the entry's idle time.
+        self.r.xclaim(keys.JOBS_STREAM, keys.JOBS_GROUP, consumer, min_idle_time=0, message_ids=[delivery_id],
+                      justid=True)
 
     def ack(self, delivery_id: str) -> None:
         pipe = self.r.pipeline(transaction=True)

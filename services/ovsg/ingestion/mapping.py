@@ -1,0 +1,160 @@
+"""Fusion of RGB-D frames into one voxel-downsampled, coloured point cloud with provenance.
+
+Memory stays bounded for long sequences: frames are folded into running per-voxel sums in chunks,
+so the working set is O(voxels + one chunk of pixels), never O(frames x pixels). Provenance (which
+frames saw a point) is kept per *block* of ``provenance_block`` metres rather than per point: the
+candidate frames of a segment are the frames that saw any block it touches, a superset that the
+depth test of view association then narrows; this keeps provenance O(blocks x frames), ~1000x
+smaller than per-point lists at 1 cm voxels (a 2,000-frame sequence fits in a few MB).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .datasets.base import Frame
+
+ProgressFn = Callable[[float], None]
+
+# Voxel coordinates are packed into one int64 key: 21 bits per axis, offset to be non-negative.
+_BITS = 21
+_OFFSET = 1 << (_BITS - 1)
+
+
+def _pack(ijk: np.ndarray) -> np.ndarray:
+    ijk = ijk.astype(np.int64) + _OFFSET
+    return (ijk[:, 0] << (2 * _BITS)) | (ijk[:, 1] << _BITS) | ijk[:, 2]
+
+
+@dataclass
+class FusedCloud:
+    points: np.ndarray  # (N, 3) float32, world frame, metres
+    colors: np.ndarray  # (N, 3) uint8
+    frame_ids: list[int]  # original index of each fused frame; "frame position" p refers to frame_ids[p]
+    block_size: float
+    block_of_point: np.ndarray  # (N,) int32 index into the block table
+    block_frames_indptr: np.ndarray  # (B+1,) int64: CSR block -> frame positions
+    block_frames: np.ndarray  # (M,) int32 frame positions
+
+    def frames_seeing(self, point_mask_or_index: np.ndarray) -> np.ndarray:
+        """Sorted frame positions whose observations touched the blocks of these points."""
+        blocks = np.unique(self.block_of_point[point_mask_or_index])
+        starts, ends = self.block_frames_indptr[blocks], self.block_frames_indptr[blocks + 1]
+        if len(blocks) == 0:
+            return np.zeros(0, dtype=np.int32)
+        parts = [self.block_frames[s:e] for s, e in zip(starts, ends, strict=True)]
+        return np.unique(np.concatenate(parts))
+
+
+def backproject(frame: Frame, depth_trunc: float) -> tuple[np.ndarray, np.ndarray]:
+    """Valid depth pixels -> world points (float64) and their colours (uint8)."""
+    depth = frame.depth
+    v, u = np.nonzero((depth > 0) & (depth <= depth_trunc) & np.isfinite(depth))
+    z = depth[v, u].astype(np.float64)
+    K = frame.K_depth
+    x = (u - K[0, 2]) * z / K[0, 0]
+    y = (v - K[1, 2]) * z / K[1, 1]
+    cam = np.stack([x, y, z], axis=1)
+    R, t = frame.world_T_camera[:3, :3], frame.world_T_camera[:3, 3]
+    world = cam @ R.T + t
+    # Colour may have another resolution (ScanNet): sample it through the colour intrinsics.
+    Kc = frame.K_color
+    hc, wc = frame.color.shape[:2]
+    uc = np.clip(np.rint(x / z * Kc[0, 0] + Kc[0, 2]).astype(np.int64), 0, wc - 1)
+    vc = np.clip(np.rint(y / z * Kc[1, 1] + Kc[1, 2]).astype(np.int64), 0, hc - 1)
+    return world, frame.color[vc, uc]
+
+
+class VoxelAccumulator:
+    """Running per-voxel sums of position and colour, merged chunk by chunk."""
+
+    def __init__(self, voxel_size: float, block_size: float):
+        self.voxel_size = voxel_size
+        self.block_size = block_size
+        self.keys = np.zeros(0, dtype=np.int64)
+        self.sums = np.zeros((0, 6), dtype=np.float64)  # x y z r g b
+        self.counts = np.zeros(0, dtype=np.int64)
+        self._pending: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self._pending_points = 0
+        self._block_pairs: list[np.ndarray] = []  # unique (block key, frame position) pairs
+
+    def add(self, position: int, world: np.ndarray, rgb: np.ndarray) -> None:
+        vkeys = _pack(np.floor(world / self.voxel_size))
+        bkeys = np.unique(_pack(np.floor(world / self.block_size)))
+        self._block_pairs.append(np.stack([bkeys, np.full(len(bkeys), position, dtype=np.int64)], axis=1))
+        self._pending.append((vkeys, world, rgb))
+        self._pending_points += len(vkeys)
+        if self._pending_points > 4_000_000:
+            self._merge()
+
+    def _merge(self) -> None:
+        if not self._pending:
+            return
+        keys = np.concatenate([self.keys] + [k for k, _, _ in self._pending])
+        vals = np.concatenate(
+            [self.sums] + [np.concatenate([w, c.astype(np.float64)], axis=1) for _, w, c in self._pending]
+        )
+        counts = np.concatenate([self.counts] + [np.ones(len(k), dtype=np.int64) for k, _, _ in self._pending])
+        uniq, inverse = np.unique(keys, return_inverse=True)
+        sums = np.zeros((len(uniq), 6), dtype=np.float64)
+        for c in range(6):
+            sums[:, c] = np.bincount(inverse, weights=vals[:, c], minlength=len(uniq))
+        self.keys, self.sums = uniq, sums
+        self.counts = np.bincount(inverse, weights=counts, minlength=len(uniq)).astype(np.int64)
+        self._pending, self._pending_points = [], 0
+        if len(self._block_pairs) > 64:  # keep the pair list compact as well
+            self._block_pairs = [np.unique(np.concatenate(self._block_pairs), axis=0)]
+
+    def finish(self, frame_ids: list[int]) -> FusedCloud:
+        self._merge()
+        n = np.maximum(self.counts, 1)[:, None]
+        mean = self.sums / n
+        points = mean[:, :3].astype(np.float32)
+        colors = np.clip(np.rint(mean[:, 3:]), 0, 255).astype(np.uint8)
+
+        pairs = (
+            np.unique(np.concatenate(self._block_pairs), axis=0)
+            if self._block_pairs
+            else np.zeros((0, 2), dtype=np.int64)
+        )
+        block_keys, pair_block = np.unique(pairs[:, 0], return_inverse=True)
+        order = np.argsort(pair_block, kind="stable")
+        indptr = np.zeros(len(block_keys) + 1, dtype=np.int64)
+        np.cumsum(np.bincount(pair_block, minlength=len(block_keys)), out=indptr[1:])
+        point_blocks = _pack(np.floor(points.astype(np.float64) / self.block_size))
+        block_of_point = np.searchsorted(block_keys, point_blocks)
+        # A voxel mean can sit across a block border from all its observations only by rounding;
+        # clamp so the lookup stays valid (the depth test decides visibility anyway).
+        block_of_point = np.clip(block_of_point, 0, max(len(block_keys) - 1, 0)).astype(np.int32)
+        return FusedCloud(
+            points=points,
+            colors=colors,
+            frame_ids=frame_ids,
+            block_size=self.block_size,
+            block_of_point=block_of_point,
+            block_frames_indptr=indptr,
+            block_frames=pairs[order, 1].astype(np.int32),
+        )
+
+
+def fuse_frames(
+    frames: Iterable[Frame],
+    voxel_size: float,
+    depth_trunc: float,
+    n_frames: int | None = None,
+    provenance_block: float = 0.1,
+    progress: ProgressFn | None = None,
+) -> FusedCloud:
+    """Back-project every frame, fold it into a voxel grid, return voxel means with provenance."""
+    acc = VoxelAccumulator(voxel_size, max(provenance_block, voxel_size))
+    frame_ids: list[int] = []
+    for position, frame in enumerate(frames):
+        world, rgb = backproject(frame, depth_trunc)
+        acc.add(position, world, rgb)
+        frame_ids.append(frame.index)
+        if progress and n_frames:
+            progress((position + 1) / n_frames)
+    return acc.finish(frame_ids)

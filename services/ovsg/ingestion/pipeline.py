@@ -1,0 +1,283 @@
+"""One scene, upload to ready: the stages of the paper's minimal pipeline.
+
+loading -> mapping -> segmenting -> encoding (views, crops, encoder, selection) -> finalizing.
+Each stage reports progress through ``Progress``; any failure leaves only the scene's status record.
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+import tempfile
+import threading
+import time
+from collections.abc import Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..common import artifacts
+from ..common.errors import InvalidInput
+from ..common.interfaces import EncoderAPI, ObjectGeometry, SelectionAPI, SelectedView, ViewRef
+from ..common.prompts import default_entropy_prompts, default_label_prompts
+from ..common.schemas import SceneParams, Stage
+from ..common.store import Store
+from .archive import extract_archive
+from .crops import crop_and_resize, thumbnail_jpeg
+from .datasets import open_dataset
+from .datasets.base import Frame, RGBDDataset
+from .mapping import FusedCloud, fuse_frames
+from .segmentation import Segmentation, segment_points
+from .views import ViewParams, ViewTable, associate_views
+
+log = logging.getLogger(__name__)
+
+# Share of the overall progress bar given to each stage.
+_STAGE_SPAN = {
+    Stage.loading: (0.0, 0.05),
+    Stage.mapping: (0.05, 0.30),
+    Stage.segmenting: (0.30, 0.40),
+    Stage.encoding: (0.40, 0.95),
+    Stage.finalizing: (0.95, 1.0),
+}
+
+
+class Progress:
+    """Writes stage and overall progress to the scene record, at most every ``min_interval_s``."""
+
+    def __init__(self, store: Store, scene_id: str, min_interval_s: float = 0.25):
+        self.store, self.scene_id, self.min_interval_s = store, scene_id, min_interval_s
+        self.stage = Stage.loading
+        self._last = 0.0
+        self._lock = threading.Lock()
+
+    def enter(self, stage: Stage) -> None:
+        self.stage = stage
+        self.update(0.0, force=True)
+
+    def update(self, fraction: float, force: bool = False) -> None:
+        now = time.monotonic()
+        with self._lock:
+            if not force and now - self._last < self.min_interval_s:
+                return
+            self._last = now
+        lo, hi = _STAGE_SPAN[self.stage]
+        overall = lo + (hi - lo) * min(max(fraction, 0.0), 1.0)
+        self.store.update_scene(self.scene_id, stage=self.stage, progress=round(overall, 4))
+
+
+@dataclass
+class PipelineConfig:
+    encode_batch: int = 32  # crops per encoder request
+    max_in_flight: int = 4  # concurrent encoder requests (spread over replicas)
+    provenance_block: float = 0.1
+
+
+def object_geometry(points: np.ndarray, labels: np.ndarray, n_segments: int) -> list[ObjectGeometry]:
+    order = np.argsort(labels, kind="stable")
+    sorted_labels = labels[order]
+    starts = np.searchsorted(sorted_labels, np.arange(n_segments))
+    ends = np.searchsorted(sorted_labels, np.arange(n_segments), side="right")
+    out = []
+    for s in range(n_segments):
+        pts = points[order[starts[s] : ends[s]]]
+        out.append(
+            ObjectGeometry(
+                object_id=s,
+                n_points=len(pts),
+                centroid=tuple(float(v) for v in pts.mean(axis=0)),
+                aabb_min=tuple(float(v) for v in pts.min(axis=0)),
+                aabb_max=tuple(float(v) for v in pts.max(axis=0)),
+            )
+        )
+    return out
+
+
+class ScenePipeline:
+    def __init__(
+        self,
+        store: Store,
+        encoder: EncoderAPI,
+        selection: SelectionAPI,
+        scratch_dir: Path,
+        max_unpacked_bytes: int,
+        config: PipelineConfig | None = None,
+    ):
+        self.store = store
+        self.encoder = encoder
+        self.selection = selection
+        self.scratch_dir = Path(scratch_dir)
+        self.max_unpacked_bytes = max_unpacked_bytes
+        self.config = config or PipelineConfig()
+
+    def run(self, scene_id: str, upload_path: Path, fmt: str | None, params: SceneParams) -> dict:
+        """Build the scene; returns stats. Raises on failure (the caller records it)."""
+        progress = Progress(self.store, scene_id)
+        stats: dict = {}
+        self.scratch_dir.mkdir(parents=True, exist_ok=True)
+        work = Path(tempfile.mkdtemp(prefix=f"{scene_id}-", dir=self.scratch_dir))
+        try:
+            t = time.perf_counter()
+            progress.enter(Stage.loading)
+            root = extract_archive(Path(upload_path), work / "unpacked", self.max_unpacked_bytes)
+            dataset = open_dataset(root, fmt)
+            positions = list(range(0, len(dataset), params.stride))
+            stats.update(format=dataset.format, n_frames_total=len(dataset), n_frames=len(positions))
+            stats["seconds_loading"] = round(time.perf_counter() - t, 3)
+
+            t = time.perf_counter()
+            progress.enter(Stage.mapping)
+            cloud = fuse_frames(
+                (dataset.load(i) for i in positions),
+                voxel_size=params.voxel_size,
+                depth_trunc=params.depth_trunc,
+                n_frames=len(positions),
+                provenance_block=self.config.provenance_block,
+                progress=progress.update,
+            )
+            if len(cloud.points) < params.knn + 1:
+                raise InvalidInput(
+                    f"the frames fuse to only {len(cloud.points)} points; check the depth scale and poses"
+                )
+            stats.update(n_points=len(cloud.points), seconds_mapping=round(time.perf_counter() - t, 3))
+
+            t = time.perf_counter()
+            progress.enter(Stage.segmenting)
+            seg = segment_points(
+                cloud.points,
+                knn=params.knn,
+                smoothness_rad=params.smoothness_rad,
+                curvature_threshold=params.curvature,
+                min_size=params.min_segment_points,
+            )
+            stats.update(
+                n_segments=seg.n_segments,
+                n_unassigned=seg.n_unassigned,
+                seconds_segmenting=round(time.perf_counter() - t, 3),
+            )
+
+            t = time.perf_counter()
+            progress.enter(Stage.encoding)
+            n_views = self._encode(scene_id, dataset, positions, cloud, seg, params, progress)
+            stats.update(n_views=n_views, seconds_encoding=round(time.perf_counter() - t, 3))
+
+            t = time.perf_counter()
+            progress.enter(Stage.finalizing)
+            geometry = object_geometry(cloud.points, seg.labels, seg.n_segments)
+            selected = self.selection.finalize_scene(scene_id, geometry)
+            thumbs = self._thumbnails(dataset, positions, cloud, selected)
+            thumbs[artifacts.POINTCLOUD] = artifacts.encode_ply(cloud.points, cloud.colors, seg.labels)
+            self.store.put_artifacts(scene_id, thumbs)
+            stats.update(
+                n_objects=len(geometry),
+                n_objects_with_view=sum(1 for s in selected if s.view is not None),
+                seconds_finalizing=round(time.perf_counter() - t, 3),
+                model=self.encoder.info().name,
+            )
+            return stats
+        finally:
+            shutil.rmtree(work, ignore_errors=True)
+
+    def _encode(
+        self,
+        scene_id: str,
+        dataset: RGBDDataset,
+        positions: list[int],
+        cloud: FusedCloud,
+        seg: Segmentation,
+        params: SceneParams,
+        progress: Progress,
+    ) -> int:
+        info = self.encoder.info()
+        self.selection.begin_scene(
+            scene_id,
+            params.entropy_prompts or default_entropy_prompts(info.name),
+            params.label_prompts or default_label_prompts(info.name),
+            params.selection,
+        )
+        view_params = ViewParams(
+            crop_scale=params.crop_scale,
+            min_visible_pixels=params.min_visible_pixels,
+            max_views=params.max_views,
+        )
+        # Pass 1 (depth only matters): which segments each frame sees, and the crop boxes.
+        table = associate_views(
+            cloud,
+            seg.labels,
+            ((p, dataset.load(i)) for p, i in enumerate(positions)),
+            view_params,
+            progress=lambda f: progress.update(0.3 * f),
+        )
+        if len(table) == 0:
+            return 0
+        # Pass 2: crops frame by frame, encoded in fixed-size batches with bounded concurrency,
+        # each batch's features handed to selection as soon as they arrive.
+        done = 0
+        lock = threading.Lock()
+
+        def submit_batch(crops: np.ndarray, views: list[ViewRef]) -> None:
+            nonlocal done
+            features = self.encoder.encode_images(crops)
+            self.selection.add_views(scene_id, views, features)
+            with lock:
+                done += len(views)
+                progress.update(0.3 + 0.7 * done / len(table))
+
+        with ThreadPoolExecutor(max_workers=self.config.max_in_flight) as pool:
+            pending: list[Future] = []
+            for crops, views in self._crop_batches(dataset, positions, table, info.input_size):
+                pending.append(pool.submit(submit_batch, crops, views))
+                if len(pending) >= 2 * self.config.max_in_flight:
+                    pending.pop(0).result()
+            for f in pending:
+                f.result()
+        return len(table)
+
+    def _crop_batches(
+        self, dataset: RGBDDataset, positions: list[int], table: ViewTable, size: int
+    ) -> Iterator[tuple[np.ndarray, list[ViewRef]]]:
+        batch = self.config.encode_batch
+        buf_crops: list[np.ndarray] = []
+        buf_views: list[ViewRef] = []
+        order = np.argsort(table.frame_pos, kind="stable")
+        frame_pos = table.frame_pos[order]
+        for p in np.unique(frame_pos):
+            rows = order[frame_pos == p]
+            frame = dataset.load(positions[p])
+            crops = crop_and_resize(frame.color, table.bbox[rows], size)
+            for k, r in enumerate(rows):
+                buf_crops.append(crops[k])
+                buf_views.append(
+                    ViewRef(
+                        object_id=int(table.segment[r]),
+                        frame=int(frame.index),  # == cloud.frame_ids[p]
+                        bbox=tuple(float(v) for v in table.bbox[r]),
+                        visible_pixels=int(table.visible[r]),
+                    )
+                )
+                if len(buf_views) == batch:
+                    yield np.stack(buf_crops), buf_views
+                    buf_crops, buf_views = [], []
+        if buf_views:
+            yield np.stack(buf_crops), buf_views
+
+    def _thumbnails(
+        self, dataset: RGBDDataset, positions: list[int], cloud: FusedCloud, selected: list[SelectedView]
+    ) -> dict[str, bytes]:
+        by_frame: dict[int, list[SelectedView]] = {}
+        for s in selected:
+            if s.view is not None:
+                by_frame.setdefault(s.view.frame, []).append(s)
+        # ViewRef.frame is the frame's own index; map it back to its position in the dataset.
+        dataset_position = {index: positions[p] for p, index in enumerate(cloud.frame_ids)}
+        out: dict[str, bytes] = {}
+        for frame_index, items in by_frame.items():
+            frame: Frame = dataset.load(dataset_position[frame_index])
+            for s in items:
+                assert s.view is not None
+                out[artifacts.thumbnail(s.object_id)] = thumbnail_jpeg(frame.color, s.view.bbox)
+        return out
+
+

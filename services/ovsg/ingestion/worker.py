@@ -1,0 +1,150 @@
+"""The ingestion worker: takes upload jobs off the bus and runs the scene pipeline.
+
+A job is acknowledged only once its scene is ``ready`` or ``failed``. Transient failures of the
+other services (unavailable, overloaded) put the job back with a higher attempt count instead of
+failing the scene; anything else fails the scene with a message and leaves only its record.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+import time
+from pathlib import Path
+
+from prometheus_client import Counter, Gauge, Histogram
+
+from ..common.errors import OvsgError, Overloaded, Unavailable
+from ..common.jobs import Delivery, JobQueue
+from ..common.schemas import IngestJob, SceneStatus
+from ..common.store import Store
+from .pipeline import ScenePipeline
+
+log = logging.getLogger(__name__)
+
+SCENES = Counter("ovsg_ingestion_scenes_total", "Scenes processed", ["outcome"])
+SCENE_SECONDS = Histogram(
+    "ovsg_ingestion_scene_seconds", "Wall time per scene", buckets=(1, 5, 15, 30, 60, 120, 300, 600, 1800)
+)
+BUSY = Gauge("ovsg_ingestion_busy", "1 while a scene is being processed")
+
+MAX_ATTEMPTS = 3
+
+
+class IngestionWorker:
+    def __init__(
+        self,
+        store: Store,
+        jobs: JobQueue,
+        pipeline: ScenePipeline,
+        consumer: str | None = None,
+        heartbeat_s: float = 30.0,
+    ):
+        self.store, self.jobs, self.pipeline = store, jobs, pipeline
+        self.consumer = consumer or f"ingestion-{os.uname().nodename}-{os.getpid()}"
+        self.heartbeat_s = heartbeat_s
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.last_loop = time.monotonic()
+
+    # -- lifecycle ------------------------------------------------------------------------------
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self.run_forever, name="ingestion-worker", daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout: float | None = 10.0) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+
+    @property
+    def alive(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def run_forever(self) -> None:
+        log.info("ingestion worker %s waiting for jobs", self.consumer)
+        while not self._stop.is_set():
+            self.last_loop = time.monotonic()
+            try:
+                delivery = self.jobs.claim(self.consumer, block_ms=500)
+            except Exception:  # the bus is down: wait and try again, do not die
+                log.exception("could not read the job bus")
+                self._stop.wait(2.0)
+                continue
+            if delivery is not None:
+                self.process(delivery)
+
+    # -- one job --------------------------------------------------------------------------------
+    def process(self, delivery: Delivery) -> None:
+        job = delivery.job
+        record = self.store.get_scene(job.scene_id)
+        if record is None:  # deleted before we got to it
+            self._discard_upload(job)
+            self.jobs.ack(delivery.id)
+            return
+        self.store.update_scene(job.scene_id, status=SceneStatus.running, error=None, progress=0.0)
+        beat = threading.Event()
+        heart = threading.Thread(target=self._heartbeat, args=(delivery.id, beat), daemon=True)
+        heart.start()
+        BUSY.set(1)
+        started = time.perf_counter()
+        try:
+            stats = self.pipeline.run(job.scene_id, Path(job.upload_path), record.format, record.params)
+        except (Unavailable, Overloaded) as e:
+            self._retry_or_fail(delivery, e)
+        except OvsgError as e:
+            self._fail(job, e.message)
+        except Exception as e:  # a bug or an unreadable input we did not anticipate
+            log.exception("scene %s failed", job.scene_id)
+            self._fail(job, f"internal error: {type(e).__name__}: {e}")
+        else:
+            stats["seconds_total"] = round(time.perf_counter() - started, 3)
+            if self.store.get_scene(job.scene_id) is None:  # deleted while we worked
+                self.store.delete_artifacts(job.scene_id)
+            else:
+                self.store.update_scene(
+                    job.scene_id, status=SceneStatus.ready, stage=None, progress=1.0, stats=stats
+                )
+                SCENES.labels("ready").inc()
+            self._discard_upload(job)
+        finally:
+            beat.set()
+            BUSY.set(0)
+            SCENE_SECONDS.observe(time.perf_counter() - started)
+        self.jobs.ack(delivery.id)
+
+    def _heartbeat(self, delivery_id: str, done: threading.Event) -> None:
+        while not done.wait(self.heartbeat_s):
+            try:
+                self.jobs.touch(delivery_id, self.consumer)
+            except Exception:
+                log.warning("heartbeat for job %s failed", delivery_id, exc_info=True)
+
+    def _fail(self, job: IngestJob, message: str) -> None:
+        log.warning("scene %s failed: %s", job.scene_id, message)
+        self.store.delete_artifacts(job.scene_id)
+        if self.store.get_scene(job.scene_id) is not None:
+            self.store.update_scene(job.scene_id, status=SceneStatus.failed, stage=None, error=message)
+        SCENES.labels("failed").inc()
+        self._discard_upload(job)
+
+    def _retry_or_fail(self, delivery: Delivery, err: OvsgError) -> None:
+        job = delivery.job
+        if job.attempt + 1 >= MAX_ATTEMPTS:
+            self._fail(job, f"gave up after {MAX_ATTEMPTS} attempts: {err.message}")
+            return
+        log.warning("scene %s: %s; retrying (attempt %d)", job.scene_id, err.message, job.attempt + 2)
+        self.store.delete_artifacts(job.scene_id)
+        self.store.update_scene(
+            job.scene_id, status=SceneStatus.queued, stage=None, progress=0.0, error=f"retrying: {err.message}"
+        )
+        self.jobs.submit(job.model_copy(update={"attempt": job.attempt + 1}))
+        SCENES.labels("retried").inc()
+
+    @staticmethod
+    def _discard_upload(job: IngestJob) -> None:
+        try:
+            Path(job.upload_path).unlink()
+        except FileNotFoundError:
+            pass

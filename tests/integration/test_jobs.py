@@ -1,0 +1,57 @@
+"""The job bus on real Redis: consumer group delivery, ack, reclaim of a dead worker's job."""
+
+from __future__ import annotations
+
+import time
+import uuid
+
+import redis
+
+from ovsg.common import keys
+from ovsg.common.jobs import LocalJobQueue, RedisJobQueue
+from ovsg.common.schemas import IngestJob
+
+
+def _isolated_stream(monkeypatch) -> str:
+    name = f"ovsg:test-jobs:{uuid.uuid4().hex}"
+    monkeypatch.setattr(keys, "JOBS_STREAM", name)
+    return name
+
+
+def test_redis_queue_delivers_once_and_acks(redis_url: str, monkeypatch) -> None:
+    stream = _isolated_stream(monkeypatch)
+    q = RedisJobQueue(redis_url)
+    job = IngestJob(scene_id="s1", upload_path="/tmp/x")
+    q.submit(job)
+    d = q.claim("w1", block_ms=100)
+    assert d is not None and d.job == job
+    assert q.claim("w2", block_ms=100) is None  # not delivered twice while pending
+    q.ack(d.id)
+    r = redis.Redis.from_url(redis_url)
+    assert r.xlen(stream) == 0
+    assert r.xpending(stream, keys.JOBS_GROUP)["pending"] == 0
+    r.delete(stream)
+
+
+def test_redis_queue_reclaims_a_dead_workers_job(redis_url: str, monkeypatch) -> None:
+    stream = _isolated_stream(monkeypatch)
+    q = RedisJobQueue(redis_url, reclaim_idle_ms=200)
+    q.submit(IngestJob(scene_id="s2", upload_path="/tmp/y"))
+    first = q.claim("dead-worker", block_ms=100)
+    assert first is not None
+    time.sleep(0.3)
+    q.touch(first.id, "dead-worker")  # a live worker's heartbeat keeps it...
+    assert q.claim("other", block_ms=50) is None
+    time.sleep(0.3)  # ...a dead one's job goes to the next worker
+    again = q.claim("other", block_ms=100)
+    assert again is not None and again.id == first.id and again.job.scene_id == "s2"
+    q.ack(again.id)
+    redis.Redis.from_url(redis_url).delete(stream)
+
+
+def test_local_queue_fifo() -> None:
+    q = LocalJobQueue()
+    for i in range(3):
+        q.submit(IngestJob(scene_id=f"s{i}", upload_path="p"))
+    assert [q.claim("w").job.scene_id for _ in range(3)] == ["s0", "s1", "s2"]
+    assert q.claim("w", block_ms=10) is None
