@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import __version__, client_cli, embedded
+from . import __version__, client_cli, embedded, healthcheck
 from .encoder import cli as encoder_cli
 from .evaluation import cli as evaluation_cli
 from .ingestion import cli as ingestion_cli
@@ -32,6 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
         selection_cli,
         segment_cli,
         evaluation_cli,
+        healthcheck,
     ):
         module.register(sub)
     return parser

@@ -1,0 +1,81 @@
+# The distributed mode on one box. The same commands run as processes in
+# tests/e2e/test_distributed.py; keep the two in step.
+#   docker compose up --build
+#   docker compose up --scale encoder=3      # three GPU encoder replicas behind one DNS name
+# Encoders are reached as dns:///encoder:50051: Docker's DNS answers with every replica's address
+# and the gRPC clients balance round robin over them (no load balancer needed).
+x-ovsg: &ovsg
+  image: ovsg:latest
+  build: { context: ., dockerfile: deploy/Dockerfile }
+  environment: &env
+    OVSG_REDIS_URL: redis://redis:6379/0
+    OVSG_ENCODER_ADDR: dns:///encoder:50051
+    OVSG_SELECTION_ADDR: selection:50052
+    OVSG_MODEL: ${OVSG_MODEL:-ViT-B-32:laion2b_s34b_b79k}
+    OVSG_DATA_DIR: /data
+  volumes:
+    - data:/data        # uploads, shared by query (writes) and ingestion (reads)
+    - models:/models    # Hugging Face cache with the CLIP weights (or bake them into the image)
+  restart: unless-stopped
+
+services:
+  redis:
+    image: redis:7
+    command: ["redis-server", "--save", "", "--appendonly", "no"]
+    healthcheck:
+      test: ["CMD", "redis-cli", "ping"]
+      interval: 5s
+      retries: 10
+
+  encoder:
+    <<: *ovsg
+    command: ["encoder", "--port", "50051", "--metrics-port", "9101"]
+    healthcheck:
+      test: ["CMD", "ovsg", "health", "127.0.0.1:50051"]
+      interval: 10s
+      start_period: 120s   # model load
+    deploy:
+      resources:
+        reservations:
+          devices:
+            - driver: nvidia
+              count: 1
+              capabilities: [gpu]
+
+  selection:
+    <<: *ovsg
+    command: ["selection", "--port", "50052"]
+    depends_on:
+      redis: { condition: service_healthy }
+      encoder: { condition: service_healthy }
+    healthcheck:
+      test: ["CMD", "ovsg", "health", "127.0.0.1:50052"]
+      interval: 10s
+
+  ingestion:
+    <<: *ovsg
+    command: ["ingestion", "--http-port", "9100"]
+    depends_on:
+      redis: { condition: service_healthy }
+      encoder: { condition: service_healthy }
+      selection: { condition: service_healthy }
+    healthcheck:
+      test: ["CMD", "ovsg", "health", "http://127.0.0.1:9100/healthz"]
+      interval: 10s
+
+  query:
+    <<: *ovsg
+    command: ["query", "--host", "0.0.0.0", "--port", "8000", "--grpc-port", "50053"]
+    ports:
+      - "8000:8000"
+      - "50053:50053"
+    depends_on:
+      redis: { condition: service_healthy }
+      encoder: { condition: service_healthy }
+    healthcheck:
+      test: ["CMD", "ovsg", "health", "http://127.0.0.1:8000/healthz"]
+      interval: 10s
+
+volumes:
+  data:
+  models:
