@@ -31,7 +31,10 @@ def crop_and_resize(image: np.ndarray, boxes: np.ndarray, size: int) -> np.ndarr
     if len(ib) == 0:
         return np.zeros((0, size, size, 3), dtype=np.uint8)
     # An NHWC array seen as NCHW is exactly torch's channels_last layout: no copy.
-    frame = torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1)[None]
+    image = np.ascontiguousarray(image)
+    if not image.flags.writeable:  # decoded images are often read-only; torch wants writable memory
+        image = image.copy()
+    frame = torch.from_numpy(image).permute(2, 0, 1)[None]
     crops = [
         F.interpolate(frame[:, :, y0:y1, x0:x1], size=(size, size), mode="bilinear", antialias=True)
         for x0, y0, x1, y1 in ib.tolist()
