@@ -39,6 +39,6 @@ test: venv redis ## set up and run the whole test suite
 	OMP_NUM_THREADS=1 $(VENV)/bin/pytest -q
 
 demo: venv ## start the embedded server, upload a synthetic scene, ask "where is a place to sit"
-	$(PY) -m ovsg.demo
+	OMP_NUM_THREADS=1 $(PY) scripts/demo.py
 
 .PHONY: help system-deps venv redis proto lint test demo

@@ -1,0 +1,50 @@
+"""The shared end-to-end scenario: upload the synthetic room, wait for ready, ask for each colour
+with probe-color and check the top object against the ground truth."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from ovsg_client import OvsgClient
+
+from ovsg.common import artifacts
+from tests.synthetic.scene import PROBE_COLORS, SyntheticScene, make_room_scene
+from tests.synthetic.writers import make_archive, write_7scenes, write_replica
+
+# Fast but faithful: k=100 neighbours as in the paper, a 3 cm voxel for small synthetic frames.
+E2E_PARAMS = {"voxel_size": 0.03, "stride": 1}
+
+
+def build_archive(tmp_path: Path, layout: str = "replica", kind: str = "zip") -> tuple[SyntheticScene, Path]:
+    scene = make_room_scene(n_frames=24, width=160, height=120, seed=0)
+    root = tmp_path / f"room-{layout}"
+    (write_replica if layout == "replica" else write_7scenes)(scene, root)
+    suffix = {"zip": ".zip", "tar": ".tar", "tar.gz": ".tar.gz"}[kind]
+    return scene, make_archive(root, tmp_path / f"room-{layout}{suffix}", kind)  # type: ignore[arg-type]
+
+
+def majority_instance(scene: SyntheticScene, xyz: np.ndarray, segment: np.ndarray, object_id: int) -> int:
+    ids = scene.instance_at(xyz[segment == object_id])
+    ids = ids[ids > 0]
+    return int(np.bincount(ids).argmax()) if len(ids) else 0
+
+
+def upload_and_check_colours(client: OvsgClient, scene: SyntheticScene, archive: Path) -> str:
+    """Runs the scenario and returns the scene id; every assertion names what went wrong."""
+    created = client.upload(archive, name="synthetic-room", params=E2E_PARAMS)
+    record = client.wait(created["id"], timeout=300)
+    assert record["status"] == "ready", f"scene did not become ready: {record}"
+    stats = record["stats"]
+    assert stats["n_segments"] >= 7 and stats["n_views"] > 0, stats
+
+    xyz, _, segment = artifacts.decode_ply(client.pointcloud(created["id"]))
+    for colour in PROBE_COLORS:
+        results = client.query(created["id"], f"the {colour} object", top_k=3)["results"]
+        assert results, f"no results for {colour}"
+        top = results[0]
+        truth = scene.object_by_color(colour).id
+        got = majority_instance(scene, xyz, segment, top["id"])
+        assert got == truth, f"'{colour}': top object {top} is instance {got}, expected {truth}"
+        assert top["score"] > 0.5, f"'{colour}': weak top score {top['score']}"
+    return created["id"]

@@ -1,0 +1,73 @@
+"""`ovsg serve` as a real process: upload over REST, wait for ready, ask for each colour."""
+
+from __future__ import annotations
+
+import zipfile
+
+import pytest
+from ovsg_client import OvsgClient, OvsgClientError
+
+from tests.conftest import free_port
+from tests.procs import ServiceProcess
+
+from .scene_checks import build_archive, upload_and_check_colours
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("serve")
+    port = free_port()
+    proc = ServiceProcess(
+        "serve", ["serve", "--port", str(port), "--data", str(tmp / "data"), "--model", "probe-color"], tmp
+    ).start()
+    try:
+        proc.wait_http(f"http://127.0.0.1:{port}/healthz")
+        yield OvsgClient(f"http://127.0.0.1:{port}"), tmp / "data", proc
+    finally:
+        proc.stop()
+
+
+def test_synthetic_room_replica_layout(server, tmp_path) -> None:
+    client, _, _ = server
+    scene, archive = build_archive(tmp_path, "replica", "zip")
+    upload_and_check_colours(client, scene, archive)
+
+
+def test_synthetic_room_7scenes_layout_as_tar_gz(server, tmp_path) -> None:
+    client, _, _ = server
+    scene, archive = build_archive(tmp_path, "7scenes", "tar.gz")
+    scene_id = upload_and_check_colours(client, scene, archive)
+    objects = client.objects(scene_id)
+    assert all(o["best_view"] is None or len(o["best_view"]["bbox"]) == 4 for o in objects)
+    with_view = next(o for o in objects if o["best_view"] is not None)
+    assert client.thumbnail(scene_id, with_view["id"])[:2] == b"\xff\xd8"  # a JPEG
+    client.delete_scene(scene_id)
+    with pytest.raises(OvsgClientError) as err:
+        client.get_scene(scene_id)
+    assert err.value.status == 404
+
+
+def test_bad_inputs_fail_cleanly_and_the_server_keeps_running(server, tmp_path) -> None:
+    client, data_dir, proc = server
+    not_archive = tmp_path / "notes.zip"
+    not_archive.write_text("this is not an archive")
+    with pytest.raises(OvsgClientError) as err:
+        client.upload(not_archive)
+    assert err.value.status == 400 and "archive" in err.value.message
+
+    unknown = tmp_path / "unknown.zip"
+    with zipfile.ZipFile(unknown, "w") as z:
+        z.writestr("scene/readme.txt", "no frames here")
+    created = client.upload(unknown)
+    record = client.wait(created["id"], timeout=60)
+    assert record["status"] == "failed" and "layout" in record["error"].lower(), record
+
+    # Nothing of the failed scene is left but its status record: no artifacts, no upload, no scratch.
+    scene_dir = data_dir / "store" / "scenes" / created["id"]
+    assert sorted(p.name for p in scene_dir.iterdir()) == ["record.json"]
+    assert not list((data_dir / "uploads").glob(f"{created['id']}*"))
+    assert not list((data_dir / "scratch").iterdir())
+    assert proc.proc.poll() is None
+    assert client.health()
