@@ -51,7 +51,7 @@ def test_fusion_averages_per_voxel_and_records_provenance() -> None:
 
 
 def test_fusion_memory_is_bounded_by_voxels_not_frames() -> None:
-    depth = np.full((H, W), 2.0)
+    depth = np.full((H, W), 0.5)  # 1 cm pixel footprint: several pixels per 2 cm voxel
     cloud = fuse_frames((_frame(i, depth) for i in range(200)), voxel_size=0.02, depth_trunc=4.0)
     single = fuse_frames(iter([_frame(0, depth)]), voxel_size=0.02, depth_trunc=4.0)
     assert len(cloud.points) == len(single.points)  # 200 identical frames, same voxels
