@@ -1,0 +1,1 @@
+"""Ingestion worker: archive intake, RGB-D decoding, mapping, segmentation, views and crops."""
