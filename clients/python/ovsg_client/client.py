@@ -1,0 +1,134 @@
+"""``OvsgClient``: one method per REST endpoint, plus ``wait`` for a scene to finish ingesting."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import httpx
+
+from .errors import OvsgClientError
+from .packing import upload_file
+
+DEFAULT_BASE_URL = "http://127.0.0.1:8000"
+FINAL_STATUSES = ("ready", "failed")
+
+
+class OvsgClient:
+    """A session with one ovsg server; thread-safe (it is one ``httpx.Client``). Close it, or use
+    it as a context manager."""
+
+    def __init__(self, base_url: str = DEFAULT_BASE_URL, api_key: str | None = None, timeout: float = 60.0):
+        headers = {"X-API-Key": api_key} if api_key else {}
+        self._http = httpx.Client(base_url=base_url.rstrip("/"), headers=headers, timeout=timeout)
+
+    def close(self) -> None:
+        self._http.close()
+
+    def __enter__(self) -> OvsgClient:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # --- scenes ----------------------------------------------------------------------------------
+    def upload(
+        self,
+        path_or_dir: str | os.PathLike[str],
+        name: str | None = None,
+        format: str | None = None,
+        params: dict[str, Any] | None = None,
+    ) -> dict[str, Any]:
+        """Send an archive (.zip, .tar, .tar.gz) or a dataset folder (packed to .tar.gz first).
+
+        Returns ``{"id", "status"}``; the scene is then ingested in the background (see :meth:`wait`).
+        """
+        fields = {
+            "name": name,
+            "format": format,
+            "params": json.dumps(params) if params is not None else None,
+        }
+        data = {key: value for key, value in fields.items() if value is not None}
+        with upload_file(path_or_dir) as path, path.open("rb") as fh:
+            # httpx streams the open file in chunks; the archive is never held in memory.
+            return self._json("POST", "/v1/scenes", data=data, files={"file": (path.name, fh)})
+
+    def get_scene(self, scene_id: str) -> dict[str, Any]:
+        return self._json("GET", f"/v1/scenes/{scene_id}")
+
+    def list_scenes(self) -> list[dict[str, Any]]:
+        return self._json("GET", "/v1/scenes")
+
+    def delete_scene(self, scene_id: str) -> None:
+        self._request("DELETE", f"/v1/scenes/{scene_id}")
+
+    def wait(
+        self,
+        scene_id: str,
+        on_progress: Callable[[dict[str, Any]], None] | None = None,
+        timeout: float | None = None,
+        poll: float = 0.5,
+    ) -> dict[str, Any]:
+        """Poll until the scene is ``ready`` or ``failed`` and return its record (check ``status``).
+
+        ``on_progress`` gets the record whenever status, stage or progress changed. Raises
+        ``TimeoutError`` after ``timeout`` seconds (None waits as long as it takes).
+        """
+        deadline = None if timeout is None else time.monotonic() + timeout
+        last = None
+        while True:
+            scene = self.get_scene(scene_id)
+            state = (scene["status"], scene.get("stage"), scene.get("progress"))
+            if on_progress is not None and state != last:
+                on_progress(scene)
+            last = state
+            if scene["status"] in FINAL_STATUSES:
+                return scene
+            if deadline is not None and time.monotonic() + poll > deadline:
+                raise TimeoutError(f"scene {scene_id} still {scene['status']} after {timeout} s")
+            time.sleep(poll)
+
+    # --- objects and search ----------------------------------------------------------------------
+    def objects(self, scene_id: str) -> list[dict[str, Any]]:
+        return self._json("GET", f"/v1/scenes/{scene_id}/objects")
+
+    def query(self, scene_id: str, text: str, top_k: int = 5) -> dict[str, Any]:
+        """``{"results": [...]}``: the best ``top_k`` objects for ``text`` (object fields plus
+        ``score``), best first."""
+        return self._json("POST", f"/v1/scenes/{scene_id}/query", json={"text": text, "top_k": top_k})
+
+    def label(self, scene_id: str, labels: Sequence[str]) -> dict[str, dict[str, Any]]:
+        """``{object_id: {"label", "score"}}``: each object's best label among ``labels``."""
+        return self._json("POST", f"/v1/scenes/{scene_id}/label", json={"labels": list(labels)})
+
+    def thumbnail(self, scene_id: str, object_id: int) -> bytes:
+        """JPEG bytes of the object's selected view."""
+        return self._request("GET", f"/v1/scenes/{scene_id}/objects/{int(object_id)}/thumbnail.jpg").content
+
+    def pointcloud(self, scene_id: str) -> bytes:
+        """Binary PLY bytes: x y z red green blue segment."""
+        return self._request("GET", f"/v1/scenes/{scene_id}/pointcloud.ply").content
+
+    # --- service -----------------------------------------------------------------------------------
+    def health(self) -> dict[str, Any]:
+        """Liveness (/healthz)."""
+        return self._json("GET", "/healthz")
+
+    def ready(self) -> dict[str, Any]:
+        """Readiness (/readyz): raises OvsgClientError (503) while the store or encoder is down."""
+        return self._json("GET", "/readyz")
+
+    def _json(self, method: str, path: str, **kwargs: Any) -> Any:
+        return self._request(method, path, **kwargs).json()
+
+    def _request(self, method: str, path: str, **kwargs: Any) -> httpx.Response:
+        try:
+            response = self._http.request(method, path, **kwargs)
+        except httpx.TransportError as e:
+            raise OvsgClientError(0, "connection_error", f"{self._http.base_url}: {e}") from e
+        if response.is_error:
+            raise OvsgClientError.from_response(response)
+        return response

@@ -1,0 +1,53 @@
+"""The REST application: ``create_app`` wires the injected store, job bus and encoder to the routers."""
+
+from __future__ import annotations
+
+from fastapi import Depends, FastAPI
+
+from .. import __version__
+from ..common.interfaces import EncoderAPI
+from ..common.jobs import JobQueue
+from ..common.settings import Settings
+from ..common.store import Store
+from .deps import QueryContext, require_api_key
+from .http_errors import install_error_handlers
+from .metrics import MetricsMiddleware
+from .routes import health, scenes, search
+from .scene_cache import SceneCache
+from .search import Searcher
+
+
+def create_app(
+    store: Store,
+    jobs: JobQueue,
+    encoder: EncoderAPI,
+    settings: Settings,
+    *,
+    searcher: Searcher | None = None,
+) -> FastAPI:
+    """The FastAPI app; the caller owns (and closes) store, jobs and encoder.
+
+    Pass ``searcher`` to share one scene cache with the gRPC server of the same process. The
+    process should run single-threaded BLAS (``ovsg.common.threads.configure_threads``): queries
+    are small matrix products served many at a time.
+    """
+    (settings.data_dir / "uploads").mkdir(parents=True, exist_ok=True)
+    app = FastAPI(
+        title="ovsg",
+        version=__version__,
+        description="Open-vocabulary 3D scene graphs: upload RGB-D frames, ask where things are.",
+    )
+    app.state.query = QueryContext(
+        store=store,
+        jobs=jobs,
+        encoder=encoder,
+        settings=settings,
+        searcher=searcher or Searcher(SceneCache(store), encoder),
+    )
+    install_error_handlers(app)
+    app.add_middleware(MetricsMiddleware)
+    api_key = [Depends(require_api_key)]
+    app.include_router(scenes.router, dependencies=api_key)
+    app.include_router(search.router, dependencies=api_key)
+    app.include_router(health.router)
+    return app

@@ -1,0 +1,46 @@
+"""What the route handlers depend on, as ``Annotated`` aliases (FastAPI dependency injection)."""
+
+from __future__ import annotations
+
+import hmac
+from dataclasses import dataclass
+from typing import Annotated
+
+from fastapi import Depends, Header, Request
+
+from ..common.errors import Unauthorized
+from ..common.interfaces import EncoderAPI
+from ..common.jobs import JobQueue
+from ..common.settings import Settings
+from ..common.store import Store
+from .search import Searcher
+
+
+@dataclass(frozen=True)
+class QueryContext:
+    store: Store
+    jobs: JobQueue
+    encoder: EncoderAPI
+    settings: Settings
+    searcher: Searcher
+
+
+def get_context(request: Request) -> QueryContext:
+    return request.app.state.query
+
+
+Context = Annotated[QueryContext, Depends(get_context)]
+
+
+def require_api_key(
+    ctx: Context, x_api_key: Annotated[str | None, Header(description="One of OVSG_API_KEYS")] = None
+) -> None:
+    """No-op unless OVSG_API_KEYS is set; then the X-API-Key header must hold one of them."""
+    keys = ctx.settings.api_key_set
+    if not keys:
+        return
+    # compare_digest against every key, so the answer's timing says nothing about a key.
+    sent = (x_api_key or "").encode()
+    matches = [hmac.compare_digest(sent, key.encode()) for key in keys]
+    if not any(matches):
+        raise Unauthorized("missing or wrong X-API-Key header")

@@ -1,0 +1,51 @@
+"""Request and response bodies of the REST API that are not shared schemas."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, Field, field_validator
+
+from ..common.schemas import ObjectNode, SceneStatus
+
+DEFAULT_TOP_K = 5
+MAX_TOP_K = 1000
+MAX_TEXT_CHARS = 2000
+MAX_LABELS = 10_000
+
+
+def _non_blank(text: str) -> str:
+    if not text.strip():
+        raise ValueError("must not be empty")
+    return text
+
+
+class QueryRequest(BaseModel):
+    text: str = Field(max_length=MAX_TEXT_CHARS, description="What to look for, e.g. 'a place to sit'.")
+    top_k: int = Field(DEFAULT_TOP_K, ge=1, le=MAX_TOP_K, description="How many objects to return.")
+
+    _text_not_blank = field_validator("text")(_non_blank)
+
+
+class ScoredObject(ObjectNode):
+    score: float = Field(description="Cosine similarity of the object's feature and the text embedding.")
+
+
+class QueryResponse(BaseModel):
+    results: list[ScoredObject]
+
+
+class LabelRequest(BaseModel):
+    labels: list[str] = Field(
+        min_length=1,
+        max_length=MAX_LABELS,
+        description="Candidate labels; an entry '@name' expands to a named prompt list (e.g. '@paper-eval').",
+    )
+
+
+class LabelAssignment(BaseModel):
+    label: str
+    score: float
+
+
+class UploadAccepted(BaseModel):
+    id: str
+    status: SceneStatus

@@ -1,0 +1,1 @@
+"""REST routers, one per resource: scenes (intake, status, objects, exports), search, health."""

@@ -1,0 +1,122 @@
+"""Ranking, labelling and the scene cache of the query service, on a real LocalStore and the probe
+model (no servers)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ovsg.common import artifacts
+from ovsg.common.errors import Conflict, InvalidInput, NotFound, OvsgError
+from ovsg.common.schemas import ObjectNode, SceneRecord, SceneStatus
+from ovsg.common.store import LocalStore
+from ovsg.encoder.probe import ProbeColorModel
+from ovsg.query.scene_cache import SceneCache
+from ovsg.query.search import Searcher, best_labels, rank
+
+
+def unit_rows(*rows: list[float]) -> np.ndarray:
+    m = np.array(rows, dtype=np.float32)
+    norms = np.linalg.norm(m, axis=1, keepdims=True)
+    return np.divide(m, norms, out=np.zeros_like(m), where=norms > 0)
+
+
+def test_rank_orders_by_cosine_and_keeps_row_order_on_ties() -> None:
+    features = unit_rows([1, 0], [0, 1], [1, 1], [0, 0], [0, 1])
+    ranked = rank(features, unit_rows([0, 1])[0], top_k=3)
+    assert [row for row, _ in ranked] == [1, 4, 2]
+    assert [score for _, score in ranked] == pytest.approx([1.0, 1.0, np.sqrt(0.5)])
+    assert len(rank(features, unit_rows([1, 0])[0], top_k=100)) == 5
+    assert rank(features, np.zeros(2, np.float32), top_k=5) == [(i, 0.0) for i in range(5)]
+
+
+def test_best_labels_is_the_argmax_cosine() -> None:
+    features = unit_rows([1, 0.2], [0.1, 1], [0, 0])
+    labels = unit_rows([0, 1], [1, 0])
+    best, scores = best_labels(features, labels)
+    assert best.tolist() == [1, 0, 0]
+    assert scores[:2] == pytest.approx([1 / np.sqrt(1.04), 1 / np.sqrt(1.01)]) and scores[2] == 0
+
+
+def node(oid: int) -> ObjectNode:
+    return ObjectNode(id=oid, label="", label_score=0.0, n_points=1, centroid=[0, 0, 0], aabb_min=[0, 0, 0],
+                      aabb_max=[0, 0, 0], best_view=None, entropy=None)  # fmt: skip
+
+
+def put_ready_scene(
+    store: LocalStore, scene_id: str, features: np.ndarray, ids: list[int] | None = None
+) -> None:
+    ids = list(range(len(features))) if ids is None else ids
+    store.put_scene(SceneRecord(id=scene_id, status=SceneStatus.running))
+    store.put_artifacts(scene_id, {artifacts.OBJECTS: artifacts.encode_objects([node(i) for i in ids]),
+                                   artifacts.FEATURES: artifacts.encode_matrix(features)})  # fmt: skip
+    store.update_scene(scene_id, status=SceneStatus.ready)
+
+
+@pytest.fixture
+def store(tmp_path) -> LocalStore:
+    return LocalStore(tmp_path)
+
+
+def test_cache_keeps_a_scene_until_its_record_changes(store: LocalStore) -> None:
+    put_ready_scene(store, "a", unit_rows([1, 0], [0, 1]))
+    cache = SceneCache(store)
+    first = cache.get("a")
+    assert cache.get("a") is first  # served from memory
+    store.put_artifacts("a", {artifacts.FEATURES: artifacts.encode_matrix(unit_rows([0, 1], [1, 0]))})
+    assert cache.get("a") is first  # artifacts alone do not count; writers bump the record
+    store.update_scene("a", stats={"v": 2})
+    again = cache.get("a")
+    assert again is not first and again.features[0].tolist() == [0.0, 1.0]
+    assert len(cache) == 1  # the old version was dropped
+    cache.invalidate("a")
+    assert len(cache) == 0
+
+
+def test_cache_evicts_the_least_recently_used_scene(store: LocalStore) -> None:
+    for scene_id in "abc":
+        put_ready_scene(store, scene_id, unit_rows([1, 0]))
+    cache = SceneCache(store, max_scenes=2)
+    a = cache.get("a")
+    cache.get("b")
+    assert cache.get("a") is a  # a is now the most recent
+    cache.get("c")  # evicts b
+    assert len(cache) == 2 and cache.get("a") is a
+
+
+def test_cache_refuses_scenes_that_are_not_ready_or_broken(store: LocalStore) -> None:
+    cache = SceneCache(store)
+    with pytest.raises(NotFound):
+        cache.get("missing")
+    store.put_scene(SceneRecord(id="q"))
+    with pytest.raises(Conflict, match="queued"):
+        cache.get("q")
+    store.update_scene("q", status=SceneStatus.ready)  # ready, but no artifacts: a server-side fault
+    with pytest.raises(OvsgError, match="artifact objects.json is missing") as err:
+        cache.get("q")
+    assert err.value.http_status == 500
+    put_ready_scene(store, "m", unit_rows([1, 0], [0, 1]), ids=[5])
+    with pytest.raises(OvsgError, match="does not match 1 objects"):
+        cache.get("m")
+
+
+def test_searcher_validates_and_ranks_with_the_encoder(store: LocalStore) -> None:
+    model = ProbeColorModel()
+    put_ready_scene(store, "s", model.encode_texts(["green", "red", "blue"]), ids=[10, 20, 30])
+    searcher = Searcher(SceneCache(store), model)
+    hits = searcher.search("s", "something red", top_k=2)
+    assert [h.object.id for h in hits] == [20, 10] and hits[0].score == pytest.approx(1.0)
+    for text, top_k in [("", 5), ("   ", 5), ("red", 0), ("red", 1001), ("x" * 2001, 5)]:
+        with pytest.raises(InvalidInput):
+            searcher.search("s", text, top_k)
+    labels = searcher.label("s", ["@probe"])
+    assert {oid: label for oid, (label, _) in labels.items()} == {10: "green", 20: "red", 30: "blue"}
+    assert [score for _, score in labels.values()] == pytest.approx([1.0, 1.0, 1.0])
+    with pytest.raises(InvalidInput):
+        searcher.label("s", ["  ", ""])
+
+    put_ready_scene(store, "empty", np.zeros((0, 8), np.float32))
+    assert searcher.search("empty", "red") == [] and searcher.label("empty", ["red"]) == {}
+    put_ready_scene(store, "other-model", unit_rows([1, 0, 0, 0]))
+    with pytest.raises(Conflict, match="4-d features but the encoder gives 8-d"):
+        searcher.search("other-model", "red")
