@@ -177,8 +177,17 @@ class ScenePipeline:
                 model=self.encoder.info().name,
             )
             return stats
+        except BaseException:
+            self._drop_selection_state(scene_id)
+            raise
         finally:
             shutil.rmtree(work, ignore_errors=True)
+
+    def _drop_selection_state(self, scene_id: str) -> None:
+        try:
+            self.selection.drop_scene(scene_id)
+        except Exception:  # best effort: selection also expires idle scenes on its own
+            log.warning("could not drop selection state of scene %s", scene_id, exc_info=True)
 
     def _encode(
         self,

@@ -74,21 +74,44 @@ class FinalizeSceneRequest(_message.Message):
     def __init__(self, scene_id: _Optional[str] = ..., objects: _Optional[_Iterable[_Union[ObjectGeometry, _Mapping]]] = ...) -> None: ...
 
 class SelectedView(_message.Message):
-    __slots__ = ("object_id", "view", "entropy", "label", "label_score")
+    __slots__ = ("object_id", "view", "entropy", "label", "label_score", "n_views", "extra")
+    class ExtraEntry(_message.Message):
+        __slots__ = ("key", "value")
+        KEY_FIELD_NUMBER: _ClassVar[int]
+        VALUE_FIELD_NUMBER: _ClassVar[int]
+        key: str
+        value: float
+        def __init__(self, key: _Optional[str] = ..., value: _Optional[float] = ...) -> None: ...
     OBJECT_ID_FIELD_NUMBER: _ClassVar[int]
     VIEW_FIELD_NUMBER: _ClassVar[int]
     ENTROPY_FIELD_NUMBER: _ClassVar[int]
     LABEL_FIELD_NUMBER: _ClassVar[int]
     LABEL_SCORE_FIELD_NUMBER: _ClassVar[int]
+    N_VIEWS_FIELD_NUMBER: _ClassVar[int]
+    EXTRA_FIELD_NUMBER: _ClassVar[int]
     object_id: int
     view: ViewRef
     entropy: float
     label: str
     label_score: float
-    def __init__(self, object_id: _Optional[int] = ..., view: _Optional[_Union[ViewRef, _Mapping]] = ..., entropy: _Optional[float] = ..., label: _Optional[str] = ..., label_score: _Optional[float] = ...) -> None: ...
+    n_views: int
+    extra: _containers.ScalarMap[str, float]
+    def __init__(self, object_id: _Optional[int] = ..., view: _Optional[_Union[ViewRef, _Mapping]] = ..., entropy: _Optional[float] = ..., label: _Optional[str] = ..., label_score: _Optional[float] = ..., n_views: _Optional[int] = ..., extra: _Optional[_Mapping[str, float]] = ...) -> None: ...
 
 class FinalizeSceneReply(_message.Message):
     __slots__ = ("selected",)
     SELECTED_FIELD_NUMBER: _ClassVar[int]
     selected: _containers.RepeatedCompositeFieldContainer[SelectedView]
     def __init__(self, selected: _Optional[_Iterable[_Union[SelectedView, _Mapping]]] = ...) -> None: ...
+
+class DropSceneRequest(_message.Message):
+    __slots__ = ("scene_id",)
+    SCENE_ID_FIELD_NUMBER: _ClassVar[int]
+    scene_id: str
+    def __init__(self, scene_id: _Optional[str] = ...) -> None: ...
+
+class DropSceneReply(_message.Message):
+    __slots__ = ("existed",)
+    EXISTED_FIELD_NUMBER: _ClassVar[int]
+    existed: bool
+    def __init__(self, existed: _Optional[bool] = ...) -> None: ...

@@ -50,6 +50,11 @@ class SelectionStub:
                 request_serializer=ovsg_dot_v1_dot_selection__pb2.FinalizeSceneRequest.SerializeToString,
                 response_deserializer=ovsg_dot_v1_dot_selection__pb2.FinalizeSceneReply.FromString,
                 _registered_method=True)
+        self.DropScene = channel.unary_unary(
+                '/ovsg.v1.Selection/DropScene',
+                request_serializer=ovsg_dot_v1_dot_selection__pb2.DropSceneRequest.SerializeToString,
+                response_deserializer=ovsg_dot_v1_dot_selection__pb2.DropSceneReply.FromString,
+                _registered_method=True)
 
 
 class SelectionServicer:
@@ -77,6 +82,13 @@ class SelectionServicer:
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
+    def DropScene(self, request, context):
+        """Forget a scene without writing anything (its ingestion failed).
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
 
 def add_SelectionServicer_to_server(servicer, server):
     rpc_method_handlers = {
@@ -94,6 +106,11 @@ def add_SelectionServicer_to_server(servicer, server):
                     servicer.FinalizeScene,
                     request_deserializer=ovsg_dot_v1_dot_selection__pb2.FinalizeSceneRequest.FromString,
                     response_serializer=ovsg_dot_v1_dot_selection__pb2.FinalizeSceneReply.SerializeToString,
+            ),
+            'DropScene': grpc.unary_unary_rpc_method_handler(
+                    servicer.DropScene,
+                    request_deserializer=ovsg_dot_v1_dot_selection__pb2.DropSceneRequest.FromString,
+                    response_serializer=ovsg_dot_v1_dot_selection__pb2.DropSceneReply.SerializeToString,
             ),
     }
     generic_handler = grpc.method_handlers_generic_handler(
@@ -178,6 +195,33 @@ class Selection:
             '/ovsg.v1.Selection/FinalizeScene',
             ovsg_dot_v1_dot_selection__pb2.FinalizeSceneRequest.SerializeToString,
             ovsg_dot_v1_dot_selection__pb2.FinalizeSceneReply.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def DropScene(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/ovsg.v1.Selection/DropScene',
+            ovsg_dot_v1_dot_selection__pb2.DropSceneRequest.SerializeToString,
+            ovsg_dot_v1_dot_selection__pb2.DropSceneReply.FromString,
             options,
             channel_credentials,
             insecure,

@@ -1,0 +1,105 @@
+"""The selection gRPC server on a free port, called through SelectionClient; the probe encoder."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ovsg.common import artifacts
+from ovsg.common.errors import Conflict, InvalidInput
+from ovsg.common.grpc_util import check_health, to_matrix
+from ovsg.common.interfaces import ObjectGeometry, ViewRef
+from ovsg.common.selection_client import SERVICE_NAME, SelectionClient
+from ovsg.common.store import LocalStore
+from ovsg.encoder.service import EncoderService
+from ovsg.selection.server import create_server
+from ovsg.selection.service import SelectionService
+from ovsg.v1 import selection_pb2, selection_pb2_grpc
+
+
+def solid(rgb: tuple[int, int, int], n: int = 1) -> np.ndarray:
+    return np.broadcast_to(np.array(rgb, np.uint8), (n, 64, 64, 3)).copy()
+
+
+@pytest.fixture(scope="module")
+def probe():
+    with EncoderService("probe-color") as encoder:
+        yield encoder
+
+
+@pytest.fixture
+def served(tmp_path, probe):
+    store = LocalStore(tmp_path)
+    server, port = create_server(SelectionService(store, probe), "127.0.0.1:0")
+    server.start()
+    with SelectionClient(f"127.0.0.1:{port}", timeout_s=10) as client:
+        yield client, store, port
+    server.stop(grace=None)
+
+
+def geometry(object_id: int) -> ObjectGeometry:
+    return ObjectGeometry(object_id, 10, (0.5, 0.5, 0.5), (0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
+
+
+def test_round_trip_over_grpc(served, probe):
+    client, store, port = served
+    assert check_health(f"127.0.0.1:{port}", SERVICE_NAME)
+    client.begin_scene("grpc-scene", [], [], strategy="max_score")
+    features = probe.encode_images(
+        np.concatenate([solid((255, 0, 0)), solid((0, 0, 255)), solid((0, 200, 0))])
+    )
+    views = [
+        ViewRef(7, 3, (1.5, 2.0, 30.0, 40.0), 99),
+        ViewRef(7, 4, (0, 0, 8, 8)),
+        ViewRef(8, 1, (0, 0, 9, 9)),
+    ]
+    assert client.add_views("grpc-scene", views, features) == 3
+    seven, eight, empty = client.finalize_scene("grpc-scene", [geometry(7), geometry(8), geometry(9)])
+    # Red and blue views of object 7 have the same peak score; frame 3 comes first.
+    assert seven.view == views[0] and seven.label == "red" and seven.n_views == 2
+    assert seven.extra["max_score"] == pytest.approx(1.0) and seven.label_score == pytest.approx(1.0)
+    assert 0 <= seven.entropy < 1e-30  # p = [1, e^-100, ...]: as certain as float32 can say
+    assert eight.label == "green" and eight.view.frame == 1
+    assert (empty.view, empty.entropy, empty.label, empty.n_views) == (None, None, "", 0)
+    nodes = artifacts.decode_objects(store.get_artifact("grpc-scene", artifacts.OBJECTS))
+    assert [n.label for n in nodes] == ["red", "green", ""] and nodes[0].best_view.bbox == [
+        1.5,
+        2.0,
+        30.0,
+        40.0,
+    ]
+
+
+def test_errors_cross_the_wire_as_their_type(served, probe):
+    client, _, port = served
+    feature = probe.encode_images(solid((255, 0, 0)))
+    with pytest.raises(Conflict, match="scene nope was not begun"):
+        client.add_views("nope", [ViewRef(1, 0, (0, 0, 1, 1))], feature)
+    with pytest.raises(Conflict):
+        client.finalize_scene("nope", [])
+    with pytest.raises(InvalidInput, match="unknown selection strategy"):
+        client.begin_scene("s1", [], [], strategy="median")
+    client.begin_scene("s1", ["@probe"], ["red", "blue"])
+    with pytest.raises(InvalidInput, match="dimension 3"):
+        client.add_views("s1", [ViewRef(1, 0, (0, 0, 1, 1))], np.ones((1, 3), np.float32))
+    # A malformed bbox can only come from a hand-built request.
+    with SelectionClient(f"127.0.0.1:{port}") as raw:
+        stub = selection_pb2_grpc.SelectionStub(raw._channel)
+        request = selection_pb2.AddViewsRequest(
+            scene_id="s1",
+            views=[selection_pb2.ViewRef(object_id=1, bbox=[1, 2])],
+            features=to_matrix(feature),
+        )
+        with pytest.raises(Exception, match="bbox needs 4 numbers"):
+            stub.AddViews(request, timeout=5)
+
+
+def test_drop_scene_over_grpc(served, probe):
+    client, store, _ = served
+    client.begin_scene("dropped", [], [])
+    client.add_views("dropped", [ViewRef(1, 0, (0, 0, 1, 1))], probe.encode_images(solid((255, 0, 0))))
+    assert client.drop_scene("dropped") is True
+    assert client.drop_scene("dropped") is False
+    with pytest.raises(Conflict):
+        client.finalize_scene("dropped", [geometry(1)])
+    assert store.list_artifacts("dropped") == []
