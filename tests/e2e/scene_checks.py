@@ -12,8 +12,8 @@ from ovsg.common import artifacts
 from tests.synthetic.scene import PROBE_COLORS, SyntheticScene, make_room_scene
 from tests.synthetic.writers import make_archive, write_7scenes, write_replica
 
-# Fast but faithful: k=100 neighbours as in the paper, a 3 cm voxel for small synthetic frames.
-E2E_PARAMS = {"voxel_size": 0.03, "stride": 1}
+# The paper's k=100 neighbours; a 2 cm voxel keeps every object face above min_segment_points.
+E2E_PARAMS = {"voxel_size": 0.02, "min_segment_points": 20}
 
 
 def build_archive(tmp_path: Path, layout: str = "replica", kind: str = "zip") -> tuple[SyntheticScene, Path]:

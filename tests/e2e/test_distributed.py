@@ -21,9 +21,9 @@ def _images_encoded(metrics_url: str) -> float:
     text = httpx.get(metrics_url, timeout=5).text
     total = 0.0
     for line in text.splitlines():
-        m = re.match(r"^ovsg_encoder_crops_total(\{[^}]*\})? ([0-9.e+]+)$", line)
+        m = re.match(r'^ovsg_encoder_encoded_total\{kind="image"\} ([0-9.e+]+)$', line)
         if m:
-            total += float(m.group(2))
+            total += float(m.group(1))
     return total
 
 

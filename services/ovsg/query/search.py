@@ -71,9 +71,11 @@ class Searcher:
             return {}
         embeddings = self._embed(scene, [prompt_text(label) for label in candidates])
         best, scores = best_labels(scene.features, embeddings)
+        # An object that got no view has a zero feature row: it has no label, not the first one.
+        has_feature = np.any(scene.features != 0, axis=1)
         return {
-            obj.id: (candidates[int(b)], float(s))
-            for obj, b, s in zip(scene.objects, best, scores, strict=True)
+            obj.id: (candidates[int(b)] if ok else "", float(s))
+            for obj, b, s, ok in zip(scene.objects, best, scores, has_feature, strict=True)
         }
 
     def _embed(self, scene: LoadedScene, texts: list[str]) -> np.ndarray:
