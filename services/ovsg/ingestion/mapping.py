@@ -68,8 +68,20 @@ def backproject(frame: Frame, depth_trunc: float) -> tuple[np.ndarray, np.ndarra
     return world, frame.color[vc, uc]
 
 
+def _reduce_by_key(keys: np.ndarray, sums: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Sum rows of ``sums`` and ``counts`` that share a key; keys come back sorted and unique."""
+    order = np.argsort(keys, kind="stable")
+    keys = keys[order]
+    starts = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]])
+    return keys[starts], np.add.reduceat(sums[order], starts, axis=0), np.add.reduceat(counts[order], starts)
+
+
 class VoxelAccumulator:
-    """Running per-voxel sums of position and colour, merged chunk by chunk."""
+    """Running per-voxel sums of position and colour.
+
+    Each frame is first reduced to its own voxels (a frame has ~10x more pixels than voxels at
+    typical resolutions), then frames are merged into the running grid in chunks.
+    """
 
     def __init__(self, voxel_size: float, block_size: float):
         self.voxel_size = voxel_size
@@ -78,33 +90,31 @@ class VoxelAccumulator:
         self.sums = np.zeros((0, 6), dtype=np.float64)  # x y z r g b
         self.counts = np.zeros(0, dtype=np.int64)
         self._pending: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-        self._pending_points = 0
+        self._pending_rows = 0
         self._block_pairs: list[np.ndarray] = []  # unique (block key, frame position) pairs
 
     def add(self, position: int, world: np.ndarray, rgb: np.ndarray) -> None:
-        vkeys = _pack(np.floor(world / self.voxel_size))
-        bkeys = np.unique(_pack(np.floor(world / self.block_size)))
+        ijk = np.floor(world / self.voxel_size)
+        values = np.concatenate([world, rgb.astype(np.float64)], axis=1)
+        keys, sums, counts = _reduce_by_key(_pack(ijk), values, np.ones(len(world), dtype=np.int64))
+        # Blocks this frame touched, from its voxel centres (cheaper than from every pixel).
+        centres = sums[:, :3] / counts[:, None]
+        bkeys = np.unique(_pack(np.floor(centres / self.block_size)))
         self._block_pairs.append(np.stack([bkeys, np.full(len(bkeys), position, dtype=np.int64)], axis=1))
-        self._pending.append((vkeys, world, rgb))
-        self._pending_points += len(vkeys)
-        if self._pending_points > 4_000_000:
+        self._pending.append((keys, sums, counts))
+        self._pending_rows += len(keys)
+        if self._pending_rows > 2_000_000:
             self._merge()
 
     def _merge(self) -> None:
         if not self._pending:
             return
-        keys = np.concatenate([self.keys] + [k for k, _, _ in self._pending])
-        vals = np.concatenate(
-            [self.sums] + [np.concatenate([w, c.astype(np.float64)], axis=1) for _, w, c in self._pending]
+        self.keys, self.sums, self.counts = _reduce_by_key(
+            np.concatenate([self.keys] + [k for k, _, _ in self._pending]),
+            np.concatenate([self.sums] + [s for _, s, _ in self._pending]),
+            np.concatenate([self.counts] + [c for _, _, c in self._pending]),
         )
-        counts = np.concatenate([self.counts] + [np.ones(len(k), dtype=np.int64) for k, _, _ in self._pending])
-        uniq, inverse = np.unique(keys, return_inverse=True)
-        sums = np.zeros((len(uniq), 6), dtype=np.float64)
-        for c in range(6):
-            sums[:, c] = np.bincount(inverse, weights=vals[:, c], minlength=len(uniq))
-        self.keys, self.sums = uniq, sums
-        self.counts = np.bincount(inverse, weights=counts, minlength=len(uniq)).astype(np.int64)
-        self._pending, self._pending_points = [], 0
+        self._pending, self._pending_rows = [], 0
         if len(self._block_pairs) > 64:  # keep the pair list compact as well
             self._block_pairs = [np.unique(np.concatenate(self._block_pairs), axis=0)]
 
