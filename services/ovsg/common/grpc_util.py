@@ -45,6 +45,9 @@ CHANNEL_OPTIONS = [
     ("grpc.max_receive_message_length", MAX_MESSAGE_BYTES),
     ("grpc.service_config", json.dumps(_SERVICE_CONFIG)),
     ("grpc.enable_retries", 1),
+    # gRPC keeps a copy of each request to retry it, 256 KiB by default; a 32-crop request is
+    # several MB, and without room for it a call would not be retried at all.
+    ("grpc.per_rpc_retry_buffer_size", MAX_MESSAGE_BYTES),
     # Re-resolve DNS quickly so replicas that come and go are picked up.
     ("grpc.dns_min_time_between_resolutions_ms", 2000),
     ("grpc.initial_reconnect_backoff_ms", 200),

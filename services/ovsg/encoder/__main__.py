@@ -1,0 +1,5 @@
+"""``python -m ovsg.encoder`` = ``ovsg encoder``."""
+
+from .cli import main
+
+raise SystemExit(main())
