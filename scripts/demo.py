@@ -55,8 +55,21 @@ def start_server(model: str, port: int, data: Path, log: Path) -> subprocess.Pop
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     with open(log, "wb") as out:
         return subprocess.Popen(
-            [sys.executable, "-m", "ovsg", "serve", "--port", str(port), "--data", str(data), "--model", model],
-            stdout=out, stderr=subprocess.STDOUT, env=env,
+            [
+                sys.executable,
+                "-m",
+                "ovsg",
+                "serve",
+                "--port",
+                str(port),
+                "--data",
+                str(data),
+                "--model",
+                model,
+            ],
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            env=env,
         )
 
 
@@ -83,7 +96,10 @@ def main() -> int:
         log = work / "serve.log"
         proc = start_server(model, port, work / "data", log)
         if not wait_healthy(client, proc):
-            print(f"could not start with model {model}:\n  " + log.read_text()[-800:].strip().replace("\n", "\n  "))
+            print(
+                f"could not start with model {model}:\n  "
+                + log.read_text()[-800:].strip().replace("\n", "\n  ")
+            )
             proc.kill()
             proc.wait()
             if model == FALLBACK_MODEL:
@@ -105,7 +121,8 @@ def main() -> int:
             last = [None]
 
             def show(record: dict) -> None:
-                line = f"  {record['status']:>8} {record.get('stage') or '':<11} {100 * record['progress']:5.1f}%"
+                stage = record.get("stage") or ""
+                line = f"  {record['status']:>8} {stage:<11} {100 * record['progress']:5.1f}%"
                 if line != last[0]:
                     print(line, flush=True)
                     last[0] = line
@@ -115,13 +132,17 @@ def main() -> int:
                 print(f"scene failed: {record['error']}")
                 return 1
             s = record["stats"]
-            print(f"ready: {s['n_points']} points, {s['n_segments']} segments, {s['n_views']} views, "
-                  f"{s['seconds_total']} s")
+            print(
+                f"ready: {s['n_points']} points, {s['n_segments']} segments, {s['n_views']} views, "
+                f"{s['seconds_total']} s"
+            )
             print(f'\nQ: "{QUESTION}"')
             for rank, hit in enumerate(client.query(created["id"], QUESTION, top_k=5)["results"], 1):
                 c = ", ".join(f"{v:.2f}" for v in hit["centroid"])
-                print(f"  {rank}. object {hit['id']:>4}  score {hit['score']:.3f}  label {hit['label']!r:<18} "
-                      f"{hit['n_points']:>6} points at ({c})")
+                print(
+                    f"  {rank}. object {hit['id']:>4}  score {hit['score']:.3f}  label {hit['label']!r:<18} "
+                    f"{hit['n_points']:>6} points at ({c})"
+                )
             if model.startswith("random:"):
                 print("\n(random weights: the answer shows the pipeline works, not what CLIP would say)")
             return 0

@@ -26,7 +26,10 @@ class ServiceProcess:
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         self._log = open(self.log_path, "wb")  # noqa: SIM115 - closed in stop()
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "ovsg", *self.args], stdout=self._log, stderr=subprocess.STDOUT, env=self.env
+            [sys.executable, "-m", "ovsg", *self.args],
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            env=self.env,
         )
         return self
 

@@ -49,7 +49,11 @@ def build_embedded(data_dir: Path, model: str, device: str = "auto") -> Embedded
     encoder = EncoderService(model, device=device)
     selection = SelectionService(store, encoder, model_name=model)
     pipeline = ScenePipeline(
-        store, encoder, selection, data_dir / "scratch", settings.max_upload_mb * settings.max_unpack_ratio << 20
+        store,
+        encoder,
+        selection,
+        data_dir / "scratch",
+        settings.max_upload_mb * settings.max_unpack_ratio << 20,
     )
     worker = IngestionWorker(store, jobs, pipeline, consumer="embedded")
     _requeue_unfinished(store, jobs, data_dir)
@@ -71,7 +75,9 @@ def _requeue_unfinished(store, jobs, data_dir: Path) -> None:  # type: ignore[no
         if path.exists():
             jobs.submit(IngestJob(scene_id=rec.id, upload_path=str(path)))
         else:
-            store.update_scene(rec.id, status=SceneStatus.failed, error="server restarted and the upload is gone")
+            store.update_scene(
+                rec.id, status=SceneStatus.failed, error="server restarted and the upload is gone"
+            )
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

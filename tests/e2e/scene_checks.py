@@ -6,9 +6,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from ovsg_client import OvsgClient
 
 from ovsg.common import artifacts
+from ovsg_client import OvsgClient
 from tests.synthetic.scene import PROBE_COLORS, SyntheticScene, make_room_scene
 from tests.synthetic.writers import make_archive, write_7scenes, write_replica
 

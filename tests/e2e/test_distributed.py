@@ -7,8 +7,8 @@ import re
 
 import httpx
 import pytest
-from ovsg_client import OvsgClient
 
+from ovsg_client import OvsgClient
 from tests.conftest import free_port
 from tests.procs import ServiceProcess
 
@@ -44,13 +44,17 @@ def cluster(tmp_path_factory):
     procs: list[ServiceProcess] = []
     try:
         for i, (port, mport) in enumerate(zip(enc_ports, enc_metrics, strict=True)):
-            p = ServiceProcess(f"encoder{i}", ["encoder", "--port", str(port), "--metrics-port", str(mport)], tmp, env)
+            p = ServiceProcess(
+                f"encoder{i}", ["encoder", "--port", str(port), "--metrics-port", str(mport)], tmp, env
+            )
             procs.append(p.start())
         for p, port in zip(procs, enc_ports, strict=True):
             p.wait_grpc(f"127.0.0.1:{port}")
         procs.append(ServiceProcess("selection", ["selection", "--port", str(sel_port)], tmp, env).start())
         procs[-1].wait_grpc(f"127.0.0.1:{sel_port}")
-        procs.append(ServiceProcess("ingestion", ["ingestion", "--http-port", str(ing_port)], tmp, env).start())
+        procs.append(
+            ServiceProcess("ingestion", ["ingestion", "--http-port", str(ing_port)], tmp, env).start()
+        )
         procs[-1].wait_http(f"http://127.0.0.1:{ing_port}/healthz")
         procs.append(
             ServiceProcess(

@@ -5,8 +5,8 @@ from __future__ import annotations
 import zipfile
 
 import pytest
-from ovsg_client import OvsgClient, OvsgClientError
 
+from ovsg_client import OvsgClient, OvsgClientError
 from tests.conftest import free_port
 from tests.procs import ServiceProcess
 

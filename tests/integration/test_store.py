@@ -36,8 +36,17 @@ def test_artifacts_and_delete(store: Store, scene_id: str) -> None:
     store.put_scene(SceneRecord(id=scene_id))
     feats = np.random.default_rng(0).normal(size=(3, 8)).astype(np.float32)
     objs = [
-        ObjectNode(id=i, label="x", label_score=0.5, n_points=10, centroid=[0, 0, 0], aabb_min=[0, 0, 0],
-                   aabb_max=[1, 1, 1], best_view=None, entropy=None)
+        ObjectNode(
+            id=i,
+            label="x",
+            label_score=0.5,
+            n_points=10,
+            centroid=[0, 0, 0],
+            aabb_min=[0, 0, 0],
+            aabb_max=[1, 1, 1],
+            best_view=None,
+            entropy=None,
+        )
         for i in range(3)
     ]
     store.put_artifacts(
@@ -48,8 +57,12 @@ def test_artifacts_and_delete(store: Store, scene_id: str) -> None:
             artifacts.thumbnail(2): b"\xff\xd8jpeg",
         },
     )
-    assert store.list_artifacts(scene_id) == sorted([artifacts.FEATURES, artifacts.OBJECTS, "thumbnails/2.jpg"])
-    np.testing.assert_array_equal(artifacts.decode_matrix(store.get_artifact(scene_id, artifacts.FEATURES)), feats)
+    assert store.list_artifacts(scene_id) == sorted(
+        [artifacts.FEATURES, artifacts.OBJECTS, "thumbnails/2.jpg"]
+    )
+    np.testing.assert_array_equal(
+        artifacts.decode_matrix(store.get_artifact(scene_id, artifacts.FEATURES)), feats
+    )
     assert artifacts.decode_objects(store.get_artifact(scene_id, artifacts.OBJECTS)) == objs
 
     store.delete_artifacts(scene_id)  # what a failed scene keeps: its record only

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from ovsg.common.errors import InvalidInput, TooLarge
 from ovsg.ingestion.archive import _copy_bounded, extract_archive
 

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from PIL import Image
+
 from ovsg.common.errors import InvalidInput
 from ovsg.ingestion.datasets import (
     LAYOUTS,
@@ -21,7 +23,6 @@ from ovsg.ingestion.datasets import (
 )
 from ovsg.ingestion.datasets.replica import REPLICA_DEFAULT_CAMERA
 from ovsg.ingestion.datasets.tum import FREIBURG_CAMERAS, associate
-from PIL import Image
 
 W, H = 32, 24
 K = np.array([[20.0, 0.0, 15.5], [0.0, 21.0, 11.5], [0.0, 0.0, 1.0]])

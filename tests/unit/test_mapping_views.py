@@ -19,7 +19,9 @@ def _frame(index: int, depth: np.ndarray, tx: float = 0.0, colour=(200, 30, 30))
     pose[0, 3] = tx
     color = np.zeros((H, W, 3), np.uint8)
     color[:] = colour
-    return Frame(index=index, color=color, depth=depth.astype(np.float32), world_T_camera=pose, K_color=K, K_depth=K)
+    return Frame(
+        index=index, color=color, depth=depth.astype(np.float32), world_T_camera=pose, K_color=K, K_depth=K
+    )
 
 
 def test_backproject_puts_a_flat_depth_on_the_plane() -> None:
@@ -93,7 +95,9 @@ def test_max_views_keeps_the_most_visible() -> None:
     labels = np.where(cloud.points[:, 2] < 2.5, 1, 0).astype(np.int32)
     all_views = associate_views(cloud, labels, [(0, f_full), (1, f_part)], ViewParams(min_visible_pixels=1))
     assert sorted(all_views.frame_pos[all_views.segment == 1]) == [0, 1]
-    best = associate_views(cloud, labels, [(0, f_full), (1, f_part)], ViewParams(min_visible_pixels=1, max_views=1))
+    best = associate_views(
+        cloud, labels, [(0, f_full), (1, f_part)], ViewParams(min_visible_pixels=1, max_views=1)
+    )
     assert list(best.frame_pos[best.segment == 1]) == [0]
 
 

@@ -40,7 +40,15 @@ def decode_objects(data: bytes) -> list[ObjectNode]:
 
 
 _PLY_DTYPE = np.dtype(
-    [("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("red", "u1"), ("green", "u1"), ("blue", "u1"), ("segment", "<i4")]
+    [
+        ("x", "<f4"),
+        ("y", "<f4"),
+        ("z", "<f4"),
+        ("red", "u1"),
+        ("green", "u1"),
+        ("blue", "u1"),
+        ("segment", "<i4"),
+    ]
 )
 
 

@@ -86,7 +86,9 @@ class RedisJobQueue(JobQueue):
         )
         entries = stale
         if not entries:
-            resp = self.r.xreadgroup(keys.JOBS_GROUP, consumer, {keys.JOBS_STREAM: ">"}, count=1, block=block_ms)
+            resp = self.r.xreadgroup(
+                keys.JOBS_GROUP, consumer, {keys.JOBS_STREAM: ">"}, count=1, block=block_ms
+            )
             entries = resp[0][1] if resp else []
         if not entries:
             return None
@@ -96,8 +98,14 @@ class RedisJobQueue(JobQueue):
 
     def touch(self, delivery_id: str, consumer: str) -> None:
         # XCLAIM by the owner with min idle 0 resets the entry's idle time.
-        self.r.xclaim(keys.JOBS_STREAM, keys.JOBS_GROUP, consumer, min_idle_time=0, message_ids=[delivery_id],
-                      justid=True)
+        self.r.xclaim(
+            keys.JOBS_STREAM,
+            keys.JOBS_GROUP,
+            consumer,
+            min_idle_time=0,
+            message_ids=[delivery_id],
+            justid=True,
+        )
 
     def ack(self, delivery_id: str) -> None:
         pipe = self.r.pipeline(transaction=True)

@@ -14,9 +14,11 @@ PREFIX = "ovsg"
 SCENES_INDEX = f"{PREFIX}:scenes"  # sorted set: scene id -> created_at
 JOBS_STREAM = f"{PREFIX}:jobs"
 JOBS_GROUP = "ingestion"
+PROMPT_LISTS = f"{PREFIX}:prompt-lists"  # hash: registered prompt list name -> JSON array of labels
 
 _SCENE_ID = re.compile(r"^[a-z0-9][a-z0-9_-]{0,63}$")
 _ARTIFACT = re.compile(r"^[A-Za-z0-9_.-]+(/[A-Za-z0-9_.-]+)?$")
+_PROMPT_LIST_NAME = re.compile(r"^[a-z0-9][a-z0-9_.-]{0,63}$")
 
 
 def check_scene_id(scene_id: str) -> str:
@@ -28,6 +30,15 @@ def check_scene_id(scene_id: str) -> str:
 def check_artifact_name(name: str) -> str:
     if not _ARTIFACT.match(name) or ".." in name:
         raise InvalidInput(f"invalid artifact name {name!r}")
+    return name
+
+
+def check_prompt_list_name(name: str) -> str:
+    """A registered prompt list's name (what follows '@'); also a file name in a LocalStore."""
+    if not _PROMPT_LIST_NAME.match(name) or ".." in name:
+        raise InvalidInput(
+            f"invalid prompt list name {name!r}: up to 64 lower-case letters, digits, '_', '-' and '.'"
+        )
     return name
 
 

@@ -3,13 +3,15 @@
 The paper uses the Replica class list as its entropy prompt list and the 351 labels of its
 supplement table "Evaluation prompt list grouped into broader item categories" for labelling
 (``prompt_lists/paper_eval_categories.json``, parsed from that table). Named lists can be referred
-to as ``"@name"`` wherever a prompt list is accepted (see :func:`resolve_prompts`).
+to as ``"@name"`` wherever a prompt list is accepted (see :func:`resolve_prompts`): the built-in
+lists here, and lists users registered in the store (``POST /v1/prompt-lists``), which callers
+pass in as a ``lookup``.
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
@@ -49,6 +51,9 @@ PROBE_ENTROPY_PROMPTS: list[str] = ["red", "yellow", "green", "cyan", "blue", "m
 PROBE_LABEL_PROMPTS: list[str] = list(PROBE_ENTROPY_PROMPTS)
 
 DEFAULT_TEMPLATE = "{}"
+
+# A registered list by name (``Store.get_prompt_list``): its labels, or None when unknown.
+PromptListLookup = Callable[[str], "list[str] | None"]
 
 
 @dataclass(frozen=True)
@@ -94,21 +99,27 @@ def prompt_list_names() -> list[str]:
     return list(_registry())
 
 
-def named_prompt_list(name: str) -> list[str]:
+def named_prompt_list(name: str, lookup: PromptListLookup | None = None) -> list[str]:
+    """A built-in list, else the registered one ``lookup`` finds; InvalidInput when neither has it."""
     lists = _registry()
-    if name not in lists:
-        raise InvalidInput(f"unknown prompt list @{name}; known: {', '.join('@' + n for n in lists)}")
-    return list(lists[name])
+    if name in lists:
+        return list(lists[name])
+    found = lookup(name) if lookup is not None else None
+    if found is None:
+        known = ", ".join("@" + n for n in lists)
+        raise InvalidInput(f"unknown prompt list @{name}; built-in: {known} (others must be registered)")
+    return list(found)
 
 
-def resolve_prompts(spec: str | Sequence[str]) -> list[str]:
-    """A list of labels in which any ``"@name"`` entry expands to that named list; a single string
-    is a one-entry list. The result is deduplicated with order kept."""
+def resolve_prompts(spec: str | Sequence[str], lookup: PromptListLookup | None = None) -> list[str]:
+    """A list of labels in which any ``"@name"`` entry expands to that named list (built-in, or
+    registered and found by ``lookup``); a single string is a one-entry list. The result is
+    deduplicated with order kept."""
     entries = [spec] if isinstance(spec, str) else list(spec)
     out: list[str] = []
     for entry in entries:
         entry = entry.strip()
-        out.extend(named_prompt_list(entry[1:]) if entry.startswith("@") else [entry])
+        out.extend(named_prompt_list(entry[1:], lookup) if entry.startswith("@") else [entry])
     return dedupe(out)
 
 

@@ -18,7 +18,7 @@ class Settings(BaseSettings):
     data_dir: Path = Field(Path("./data"), description="Blob volume: uploads and scratch space.")
     encoder_addr: str = Field(
         "127.0.0.1:50051",
-        description="gRPC target of the encoder, e.g. dns:///encoder:50051 or ipv4:h1:p1,h2:p2 (round robin).",
+        description="gRPC target of the encoder: dns:///encoder:50051 or ipv4:h1:p1,h2:p2 (round robin).",
     )
     selection_addr: str = Field("127.0.0.1:50052", description="gRPC target of the selection service.")
     model: str = Field(DEFAULT_MODEL, description="Encoder model name (see `ovsg encoder --help`).")

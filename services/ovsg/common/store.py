@@ -70,6 +70,22 @@ class Store(abc.ABC):
     def delete_scene(self, scene_id: str) -> bool:
         """Remove everything of a scene; False when it did not exist."""
 
+    # --- registered prompt lists (not per scene) --------------------------------------------
+    @abc.abstractmethod
+    def create_prompt_list(self, name: str, labels: list[str]) -> bool:
+        """Store a new list; False (and nothing written) when ``name`` is already taken."""
+
+    @abc.abstractmethod
+    def get_prompt_list(self, name: str) -> list[str] | None: ...
+
+    @abc.abstractmethod
+    def list_prompt_lists(self) -> list[str]:
+        """Names of the registered lists, sorted."""
+
+    @abc.abstractmethod
+    def delete_prompt_list(self, name: str) -> bool:
+        """False when there was no such list."""
+
     def ping(self) -> bool:
         return True
 
@@ -135,9 +151,23 @@ class RedisStore(Store):
         pipe.execute()
         return existed
 
+    def create_prompt_list(self, name: str, labels: list[str]) -> bool:
+        return bool(self.r.hsetnx(keys.PROMPT_LISTS, keys.check_prompt_list_name(name), json.dumps(labels)))
+
+    def get_prompt_list(self, name: str) -> list[str] | None:
+        raw = self.r.hget(keys.PROMPT_LISTS, keys.check_prompt_list_name(name))
+        return json.loads(raw) if raw is not None else None
+
+    def list_prompt_lists(self) -> list[str]:
+        return sorted(n.decode() for n in self.r.hkeys(keys.PROMPT_LISTS))
+
+    def delete_prompt_list(self, name: str) -> bool:
+        return bool(self.r.hdel(keys.PROMPT_LISTS, keys.check_prompt_list_name(name)))
+
 
 class LocalStore(Store):
-    """A directory: ``scenes/<id>/record.json`` and ``scenes/<id>/artifacts/<name>``.
+    """A directory: ``scenes/<id>/record.json``, ``scenes/<id>/artifacts/<name>`` and
+    ``prompt-lists/<name>.json``.
 
     Files are written to a temporary name and renamed, so a reader never sees half a file.
     """
@@ -194,7 +224,9 @@ class LocalStore(Store):
         if not base.exists():
             return []
         return sorted(
-            str(p.relative_to(base)) for p in base.rglob("*") if p.is_file() and not p.name.startswith(".tmp-")
+            str(p.relative_to(base))
+            for p in base.rglob("*")
+            if p.is_file() and not p.name.startswith(".tmp-")
         )
 
     def delete_artifacts(self, scene_id: str) -> None:
@@ -205,6 +237,40 @@ class LocalStore(Store):
         existed = (d / "record.json").exists()
         shutil.rmtree(d, ignore_errors=True)
         return existed
+
+    def _prompt_list_path(self, name: str) -> Path:
+        return self.root / "prompt-lists" / f"{keys.check_prompt_list_name(name)}.json"
+
+    def create_prompt_list(self, name: str, labels: list[str]) -> bool:
+        path = self._prompt_list_path(name)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
+        with os.fdopen(fd, "wb") as f:
+            f.write(json.dumps(labels).encode())
+        try:
+            os.link(tmp, path)  # unlike a rename, a link never replaces: create-if-absent, atomically
+            return True
+        except FileExistsError:
+            return False
+        finally:
+            os.unlink(tmp)
+
+    def get_prompt_list(self, name: str) -> list[str] | None:
+        try:
+            return json.loads(self._prompt_list_path(name).read_bytes())
+        except FileNotFoundError:
+            return None
+
+    def list_prompt_lists(self) -> list[str]:
+        base = self.root / "prompt-lists"
+        return sorted(p.stem for p in base.glob("*.json")) if base.exists() else []
+
+    def delete_prompt_list(self, name: str) -> bool:
+        try:
+            self._prompt_list_path(name).unlink()
+            return True
+        except FileNotFoundError:
+            return False
 
 
 def open_store(url_or_path: str) -> Store:

@@ -1,4 +1,5 @@
-"""``ovsg eval``: score a ready scene of a running server against its Replica ground truth."""
+"""``ovsg eval``: score a ready scene of a running server against its Replica ground truth;
+``ovsg study`` (``study_cli``): the paper's classification studies on a dataset, in process."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import sys
 from pathlib import Path
 
 from ..common.settings import get_settings
+from . import study_cli
 
 # The label list each protocol is scored with unless --labels says otherwise: the paper labels its
 # objects with its evaluation list; ConceptGraphs and HOV-SG label with the dataset's classes.
@@ -34,6 +36,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     parser.add_argument("--api-key", default=None, help="X-API-Key (default: the first of OVSG_API_KEYS)")
     parser.add_argument("--timeout", type=float, default=300.0, help="HTTP timeout in seconds")
     parser.set_defaults(func=run)
+    study_cli.add_parser(subparsers)
 
 
 def parse_labels(spec: str) -> list[str]:

@@ -20,7 +20,7 @@ import numpy as np
 
 from ..common import artifacts
 from ..common.errors import InvalidInput
-from ..common.interfaces import EncoderAPI, ObjectGeometry, SelectionAPI, SelectedView, ViewRef
+from ..common.interfaces import EncoderAPI, ObjectGeometry, SelectedView, SelectionAPI, ViewRef
 from ..common.prompts import default_entropy_prompts, default_label_prompts
 from ..common.schemas import SceneParams, Stage
 from ..common.store import Store
@@ -93,6 +93,36 @@ def object_geometry(points: np.ndarray, labels: np.ndarray, n_segments: int) -> 
             )
         )
     return out
+
+
+def crop_batches(
+    dataset: RGBDDataset, positions: list[int], table: ViewTable, size: int, batch: int
+) -> Iterator[tuple[np.ndarray, list[ViewRef]]]:
+    """Crops of every view in ``table``, resized to ``size``, in batches of ``batch`` with their
+    ViewRefs. Views are grouped by frame so that each frame is decoded once."""
+    buf_crops: list[np.ndarray] = []
+    buf_views: list[ViewRef] = []
+    order = np.argsort(table.frame_pos, kind="stable")
+    frame_pos = table.frame_pos[order]
+    for p in np.unique(frame_pos):
+        rows = order[frame_pos == p]
+        frame = dataset.load(positions[p])
+        crops = crop_and_resize(frame.color, table.bbox[rows], size)
+        for k, r in enumerate(rows):
+            buf_crops.append(crops[k])
+            buf_views.append(
+                ViewRef(
+                    object_id=int(table.segment[r]),
+                    frame=int(frame.index),  # == cloud.frame_ids[p]
+                    bbox=tuple(float(v) for v in table.bbox[r]),
+                    visible_pixels=int(table.visible[r]),
+                )
+            )
+            if len(buf_views) == batch:
+                yield np.stack(buf_crops), buf_views
+                buf_crops, buf_views = [], []
+    if buf_views:
+        yield np.stack(buf_crops), buf_views
 
 
 class ScenePipeline:
@@ -236,41 +266,15 @@ class ScenePipeline:
 
         with ThreadPoolExecutor(max_workers=self.config.max_in_flight) as pool:
             pending: list[Future] = []
-            for crops, views in self._crop_batches(dataset, positions, table, info.input_size):
+            for crops, views in crop_batches(
+                dataset, positions, table, info.input_size, self.config.encode_batch
+            ):
                 pending.append(pool.submit(submit_batch, crops, views))
                 if len(pending) >= 2 * self.config.max_in_flight:
                     pending.pop(0).result()
             for f in pending:
                 f.result()
         return len(table)
-
-    def _crop_batches(
-        self, dataset: RGBDDataset, positions: list[int], table: ViewTable, size: int
-    ) -> Iterator[tuple[np.ndarray, list[ViewRef]]]:
-        batch = self.config.encode_batch
-        buf_crops: list[np.ndarray] = []
-        buf_views: list[ViewRef] = []
-        order = np.argsort(table.frame_pos, kind="stable")
-        frame_pos = table.frame_pos[order]
-        for p in np.unique(frame_pos):
-            rows = order[frame_pos == p]
-            frame = dataset.load(positions[p])
-            crops = crop_and_resize(frame.color, table.bbox[rows], size)
-            for k, r in enumerate(rows):
-                buf_crops.append(crops[k])
-                buf_views.append(
-                    ViewRef(
-                        object_id=int(table.segment[r]),
-                        frame=int(frame.index),  # == cloud.frame_ids[p]
-                        bbox=tuple(float(v) for v in table.bbox[r]),
-                        visible_pixels=int(table.visible[r]),
-                    )
-                )
-                if len(buf_views) == batch:
-                    yield np.stack(buf_crops), buf_views
-                    buf_crops, buf_views = [], []
-        if buf_views:
-            yield np.stack(buf_crops), buf_views
 
     def _thumbnails(
         self, dataset: RGBDDataset, positions: list[int], cloud: FusedCloud, selected: list[SelectedView]
@@ -288,5 +292,3 @@ class ScenePipeline:
                 assert s.view is not None
                 out[artifacts.thumbnail(s.object_id)] = thumbnail_jpeg(frame.color, s.view.bbox)
         return out
-
-

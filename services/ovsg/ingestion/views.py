@@ -124,7 +124,9 @@ def _frame_views(index: SegmentIndex, frame: Frame, position: int, p: ViewParams
     scale: np.ndarray | float = p.crop_scale
     if p.adaptive_crop:
         apparent = np.maximum(x1 - x0, y1 - y0)
-        scale = p.crop_scale * np.clip(p.adaptive_reference_px / np.maximum(apparent, 1.0), 1.0, p.max_adaptive_scale)
+        scale = p.crop_scale * np.clip(
+            p.adaptive_reference_px / np.maximum(apparent, 1.0), 1.0, p.max_adaptive_scale
+        )
     box = scale_box(x0, y0, x1, y1, scale, wc, hc)
     ok = (box[:, 2] - box[:, 0] >= 2) & (box[:, 3] - box[:, 1] >= 2)
     return ViewTable(

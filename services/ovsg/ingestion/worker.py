@@ -15,7 +15,7 @@ from pathlib import Path
 
 from prometheus_client import Counter, Gauge, Histogram
 
-from ..common.errors import OvsgError, Overloaded, Unavailable
+from ..common.errors import Overloaded, OvsgError, Unavailable
 from ..common.jobs import Delivery, JobQueue
 from ..common.schemas import IngestJob, SceneStatus
 from ..common.store import Store
@@ -137,7 +137,11 @@ class IngestionWorker:
         log.warning("scene %s: %s; retrying (attempt %d)", job.scene_id, err.message, job.attempt + 2)
         self.store.delete_artifacts(job.scene_id)
         self.store.update_scene(
-            job.scene_id, status=SceneStatus.queued, stage=None, progress=0.0, error=f"retrying: {err.message}"
+            job.scene_id,
+            status=SceneStatus.queued,
+            stage=None,
+            progress=0.0,
+            error=f"retrying: {err.message}",
         )
         self.jobs.submit(job.model_copy(update={"attempt": job.attempt + 1}))
         SCENES.labels("retried").inc()

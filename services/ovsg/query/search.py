@@ -60,8 +60,9 @@ class Searcher:
         return [Hit(scene.objects[row], score) for row, score in rank(scene.features, query, top_k)]
 
     def label(self, scene_id: str, labels: Sequence[str]) -> dict[int, tuple[str, float]]:
-        """object id -> (label, cosine) of the best of ``labels`` ('@name' lists are expanded)."""
-        candidates = resolve_prompts(labels)
+        """object id -> (label, cosine) of the best of ``labels`` ('@name' lists are expanded,
+        built-in or registered in the store)."""
+        candidates = resolve_prompts(labels, self.cache.store.get_prompt_list)
         if not candidates:
             raise InvalidInput("labels must contain at least one non-empty label")
         if len(candidates) > MAX_LABELS:

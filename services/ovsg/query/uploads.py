@@ -10,6 +10,7 @@ from pydantic import ValidationError
 
 from ..common.errors import InvalidInput
 from ..common.jobs import JobQueue
+from ..common.prompts import resolve_prompts
 from ..common.schemas import IngestJob, SceneParams, SceneRecord
 from ..common.store import Store
 from .http_errors import describe_validation_errors
@@ -53,6 +54,17 @@ def default_name(filename: str) -> str:
     return name
 
 
+def check_prompt_lists_exist(store: Store, params: SceneParams) -> None:
+    """Refuse at upload, not minutes later at encoding, a scene that names an unknown '@list'."""
+    for field in ("entropy_prompts", "label_prompts"):
+        value = getattr(params, field)
+        if value:
+            try:
+                resolve_prompts(value, store.get_prompt_list)
+            except InvalidInput as e:
+                raise InvalidInput(f"params.{field}: {e.message}") from e
+
+
 def register_upload(store: Store, jobs: JobQueue, scene_id: str, path: Path, form: UploadForm) -> SceneRecord:
     """Record the scene as queued and put its job on the bus; nothing is left behind on failure."""
     try:
@@ -63,6 +75,7 @@ def register_upload(store: Store, jobs: JobQueue, scene_id: str, path: Path, for
             params=parse_params(form.fields.get("params")),
             stats={"upload_bytes": form.size},
         )
+        check_prompt_lists_exist(store, record.params)
         store.put_scene(record)
         try:
             jobs.submit(IngestJob(scene_id=scene_id, upload_path=str(path)))

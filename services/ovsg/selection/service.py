@@ -17,6 +17,7 @@ from ..common.errors import Conflict, InvalidInput
 from ..common.interfaces import EncoderAPI, ObjectGeometry, SelectedView, ViewRef
 from ..common.prompts import (
     DEFAULT_TEMPLATE,
+    PromptListLookup,
     default_entropy_prompts,
     default_label_prompts,
     prompt_text,
@@ -83,8 +84,10 @@ class SelectionService:
         accumulator = SceneAccumulator(strategy)
         info = self.encoder.info()
         model = self.model_name or info.name
-        entropy_list = _prompt_list(entropy_prompts, default_entropy_prompts(model), "entropy")
-        label_list = _prompt_list(label_prompts, default_label_prompts(model), "label")
+        # '@name' entries may name lists registered in the store (POST /v1/prompt-lists).
+        lookup = self.store.get_prompt_list
+        entropy_list = _prompt_list(entropy_prompts, default_entropy_prompts(model), "entropy", lookup)
+        label_list = _prompt_list(label_prompts, default_label_prompts(model), "label", lookup)
         scene = _Scene(
             accumulator=accumulator,
             entropy_embeddings=self._embed(model, entropy_list),
@@ -207,10 +210,10 @@ class SelectionService:
         return embeddings
 
 
-def _prompt_list(given: Sequence[str], default: list[str], what: str) -> list[str]:
+def _prompt_list(given: Sequence[str], default: list[str], what: str, lookup: PromptListLookup) -> list[str]:
     if not given:
         return default
-    resolved = resolve_prompts(given)
+    resolved = resolve_prompts(given, lookup)
     if not resolved:
         raise InvalidInput(f"the {what} prompt list has no non-empty prompt")
     return resolved

@@ -1,0 +1,81 @@
+"""/v1/prompt-lists: named label lists that scene params (``entropy_prompts``, ``label_prompts``)
+and /label name as ``"@name"``. Built-in lists come from ``ovsg.common.prompts``; registered ones
+live in the store, so every query and selection process of a deployment sees them."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Response
+from pydantic import BaseModel, Field
+
+from ...common import keys
+from ...common.errors import Conflict, InvalidInput, NotFound
+from ...common.prompts import named_prompt_list, prompt_list_names, resolve_prompts
+from ..deps import Context
+from ..models import MAX_LABELS, MAX_TEXT_CHARS
+
+router = APIRouter(prefix="/v1/prompt-lists", tags=["prompt lists"])
+
+
+class PromptListIn(BaseModel):
+    name: str = Field(description="Referred to as '@name'; lower-case letters, digits, '_', '-', '.'.")
+    labels: list[str] = Field(
+        min_length=1,
+        max_length=MAX_LABELS,
+        description="The labels; an entry '@other' is expanded (once, now) to that list's labels.",
+    )
+
+
+class PromptList(BaseModel):
+    name: str
+    builtin: bool
+    labels: list[str]
+
+
+class PromptListNames(BaseModel):
+    builtin: list[str]
+    registered: list[str]
+
+
+@router.post("", status_code=201, response_model=PromptList)
+def create_prompt_list(body: PromptListIn, response: Response, ctx: Context) -> PromptList:
+    """Register a list under a new name (409 if the name is taken, built-in names included)."""
+    name = keys.check_prompt_list_name(body.name)
+    if name in prompt_list_names():
+        raise Conflict(f"@{name} is a built-in prompt list")
+    labels = resolve_prompts(body.labels, ctx.store.get_prompt_list)
+    if not labels:
+        raise InvalidInput("labels must contain at least one non-empty label")
+    if len(labels) > MAX_LABELS:
+        raise InvalidInput(f"at most {MAX_LABELS} labels, got {len(labels)}")
+    if any(len(label) > MAX_TEXT_CHARS for label in labels):
+        raise InvalidInput(f"a label is longer than {MAX_TEXT_CHARS} characters")
+    if not ctx.store.create_prompt_list(name, labels):
+        raise Conflict(f"prompt list @{name} already exists; delete it first to replace it")
+    response.headers["Location"] = f"/v1/prompt-lists/{name}"
+    return PromptList(name=name, builtin=False, labels=labels)
+
+
+@router.get("", response_model=PromptListNames)
+def list_prompt_lists(ctx: Context) -> PromptListNames:
+    """Names of the built-in and the registered lists (without the '@')."""
+    return PromptListNames(builtin=prompt_list_names(), registered=ctx.store.list_prompt_lists())
+
+
+@router.get("/{name}", response_model=PromptList)
+def get_prompt_list(name: str, ctx: Context) -> PromptList:
+    if name in prompt_list_names():
+        return PromptList(name=name, builtin=True, labels=named_prompt_list(name))
+    labels = ctx.store.get_prompt_list(keys.check_prompt_list_name(name))
+    if labels is None:
+        raise NotFound(f"no prompt list @{name}")
+    return PromptList(name=name, builtin=False, labels=labels)
+
+
+@router.delete("/{name}", status_code=204)
+def delete_prompt_list(name: str, ctx: Context) -> Response:
+    """Remove a registered list (scenes already built with it keep their labels)."""
+    if name in prompt_list_names():
+        raise Conflict(f"@{name} is a built-in prompt list and cannot be deleted")
+    if not ctx.store.delete_prompt_list(keys.check_prompt_list_name(name)):
+        raise NotFound(f"no prompt list @{name}")
+    return Response(status_code=204)
