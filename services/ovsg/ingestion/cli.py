@@ -49,7 +49,11 @@ def run(args: argparse.Namespace) -> int:
     encoder = EncoderClient(args.encoder or settings.encoder_addr)
     selection = SelectionClient(args.selection or settings.selection_addr)
     pipeline = ScenePipeline(
-        store, encoder, selection, data_dir / "scratch", settings.max_upload_mb * settings.max_unpack_ratio << 20
+        store,
+        encoder,
+        selection,
+        data_dir / "scratch",
+        settings.max_upload_mb * settings.max_unpack_ratio << 20,
     )
     worker = IngestionWorker(store, jobs, pipeline, consumer=args.consumer)
     if args.http_port:
