@@ -178,3 +178,16 @@ def test_strategy_names():
     assert set(STRATEGIES) == {
         "min_entropy", "max_score", "mean", "entropy_weighted_mean", "score_weighted_mean", "mode"
     }  # fmt: skip
+
+
+def test_scene_params_accept_exactly_the_implemented_strategies() -> None:
+    from typing import get_args
+
+    import pydantic
+
+    from ovsg.common.schemas import SceneParams, SelectionStrategy
+    from ovsg.selection.strategies import STRATEGIES
+
+    assert set(get_args(SelectionStrategy)) == set(STRATEGIES)
+    with pytest.raises(pydantic.ValidationError):
+        SceneParams(selection="median")

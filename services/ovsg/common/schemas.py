@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import enum
 import time
+from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
@@ -23,6 +24,12 @@ class Stage(str, enum.Enum):
     finalizing = "finalizing"
 
 
+# The paper's per-object feature strategies (implemented in ovsg.selection.strategies).
+SelectionStrategy = Literal[
+    "min_entropy", "max_score", "mean", "entropy_weighted_mean", "score_weighted_mean", "mode"
+]
+
+
 class SceneParams(BaseModel):
     """Per-scene parameters, sent as the ``params`` JSON form field of an upload."""
 
@@ -36,11 +43,14 @@ class SceneParams(BaseModel):
     curvature: float = Field(1.0, gt=0.0, description="Region growing curvature threshold.")
     min_segment_points: int = Field(50, ge=1, description="Smaller segments stay unassigned.")
     crop_scale: float = Field(1.5, gt=0.1, le=10.0, description="2D bbox scale around a segment.")
+    adaptive_crop: bool = Field(
+        False, description="Scale crops up for small or distant objects (the paper's suggestion)."
+    )
     max_views: int | None = Field(None, ge=1, description="Views per object; None keeps all.")
     min_visible_pixels: int = Field(20, ge=1, description="A view needs this many visible points.")
     entropy_prompts: list[str] | None = Field(None, description="Entropy prompt list; None: default.")
     label_prompts: list[str] | None = Field(None, description="Label prompt list; None: default.")
-    selection: str = Field("min_entropy", description="Per-object feature selection strategy.")
+    selection: SelectionStrategy = Field("min_entropy", description="Per-object feature selection strategy.")
 
     @field_validator("entropy_prompts", "label_prompts")
     @classmethod

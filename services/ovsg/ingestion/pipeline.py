@@ -238,6 +238,7 @@ class ScenePipeline:
         )
         view_params = ViewParams(
             crop_scale=params.crop_scale,
+            adaptive_crop=params.adaptive_crop,
             min_visible_pixels=params.min_visible_pixels,
             max_views=params.max_views,
         )

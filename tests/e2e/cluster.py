@@ -1,0 +1,75 @@
+"""The distributed mode as separate processes — the commands docker-compose.yml runs: encoder
+replicas, selection, ingestion and query on real Redis."""
+
+from __future__ import annotations
+
+import re
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+import httpx
+
+from ovsg_client import OvsgClient
+from tests.conftest import TEST_REDIS_URL, free_port
+from tests.procs import ServiceProcess
+
+
+@dataclass
+class Cluster:
+    client: OvsgClient
+    grpc_address: str
+    encoders: list[ServiceProcess]
+    encoder_metrics: list[str]
+
+    def images_encoded(self) -> list[float]:
+        """Per replica: crops its model has encoded (the Prometheus counter)."""
+        counts = []
+        for url in self.encoder_metrics:
+            text = httpx.get(url).text
+            m = re.search(r'^ovsg_encoder_encoded_total\{kind="image"\} ([0-9.e+]+)$', text, re.M)
+            counts.append(float(m.group(1)) if m else 0.0)
+        return counts
+
+
+@contextmanager
+def running_cluster(tmp: Path, model: str, n_encoders: int):
+    enc_ports = [free_port() for _ in range(n_encoders)]
+    enc_metrics = [free_port() for _ in range(n_encoders)]
+    sel_port, http_port, grpc_port, ing_port = free_port(), free_port(), free_port(), free_port()
+    env = {
+        "OVSG_REDIS_URL": TEST_REDIS_URL,
+        "OVSG_MODEL": model,
+        "OVSG_DATA_DIR": str(tmp / "data"),
+        "OVSG_ENCODER_ADDR": "ipv4:" + ",".join(f"127.0.0.1:{p}" for p in enc_ports),
+        "OVSG_SELECTION_ADDR": f"127.0.0.1:{sel_port}",
+    }
+    procs: list[ServiceProcess] = []
+    try:
+        encoders = [
+            ServiceProcess(
+                f"encoder{i}", ["encoder", "--port", str(p), "--metrics-port", str(m)], tmp, env
+            ).start()
+            for i, (p, m) in enumerate(zip(enc_ports, enc_metrics, strict=True))
+        ]
+        procs.extend(encoders)
+        for proc, port in zip(encoders, enc_ports, strict=True):
+            proc.wait_grpc(f"127.0.0.1:{port}", timeout=180)
+        procs.append(ServiceProcess("selection", ["selection", "--port", str(sel_port)], tmp, env).start())
+        procs[-1].wait_grpc(f"127.0.0.1:{sel_port}")
+        procs.append(
+            ServiceProcess("ingestion", ["ingestion", "--http-port", str(ing_port)], tmp, env).start()
+        )
+        procs[-1].wait_http(f"http://127.0.0.1:{ing_port}/healthz")
+        query_args = ["query", "--port", str(http_port), "--grpc-port", str(grpc_port)]
+        procs.append(ServiceProcess("query", query_args, tmp, env).start())
+        procs[-1].wait_http(f"http://127.0.0.1:{http_port}/readyz")
+        yield Cluster(
+            client=OvsgClient(f"http://127.0.0.1:{http_port}", timeout=120),
+            grpc_address=f"127.0.0.1:{grpc_port}",
+            encoders=encoders,
+            encoder_metrics=[f"http://127.0.0.1:{m}/metrics" for m in enc_metrics],
+        )
+    finally:
+        for p in reversed(procs):
+            p.stop()
