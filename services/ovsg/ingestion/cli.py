@@ -41,7 +41,9 @@ def run(args: argparse.Namespace) -> int:
 
     settings = get_settings()
     setup_logging(settings.log_level)
-    configure_threads()
+    # torch only cuts crops here: many small kernels, which a second intra-op thread slows down
+    # (measured: 2,614 crops/s on one thread vs 501 on two while another process used a core).
+    configure_threads(torch_threads=1)
     redis_url = args.redis or settings.redis_url
     data_dir = Path(args.data or settings.data_dir)
     store = RedisStore(redis_url)
