@@ -17,7 +17,7 @@ import pytest
 from ovsg.embedded import build_embedded
 from ovsg.evaluation import cli as evaluation_cli
 from ovsg_client import OvsgClient
-from tests.integration.test_evaluation_cli import http_server
+from tests.servers import http_server
 from tests.synthetic import PROBE_COLORS, make_archive, make_room_scene, write_replica, write_replica_habitat
 
 from .scene_checks import E2E_PARAMS

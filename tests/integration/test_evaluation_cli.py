@@ -5,16 +5,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import socket
-import threading
-import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 
 import numpy as np
 import pytest
-import uvicorn
-from fastapi import FastAPI
 from plyfile import PlyData, PlyElement
 
 from ovsg.common import artifacts
@@ -27,27 +20,9 @@ from ovsg.encoder.service import EncoderService
 from ovsg.evaluation import cli as evaluation_cli
 from ovsg.query.app import create_app
 from ovsg.selection.service import SelectionService
+from tests.servers import http_server
 
 CLUSTERS = {1: ("red", 0.0), 2: ("blue", 5.0), 3: ("green", 10.0)}  # object id: GT class, x of its points
-
-
-@contextmanager
-def http_server(app: FastAPI) -> Iterator[str]:
-    sock = socket.socket()
-    sock.bind(("127.0.0.1", 0))
-    server = uvicorn.Server(uvicorn.Config(app, log_level="warning", lifespan="off"))
-    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 10
-    while not server.started:
-        assert time.monotonic() < deadline and thread.is_alive(), "uvicorn did not start"
-        time.sleep(0.01)
-    try:
-        yield f"http://127.0.0.1:{sock.getsockname()[1]}"
-    finally:
-        server.should_exit = True
-        thread.join(10)
-        sock.close()
 
 
 def cluster_points() -> tuple[np.ndarray, np.ndarray]:

@@ -24,7 +24,7 @@ from ovsg.query.app import create_app
 from ovsg.selection.service import SelectionService
 from ovsg_client import OvsgClient, OvsgClientError
 from tests.e2e.scene_checks import build_archive, majority_instance
-from tests.integration.test_evaluation_cli import http_server
+from tests.servers import http_server
 
 FURNITURE = ["red chair", "blue sofa", "yellow bed"]  # the probe reads the colour words
 RED, BLUE = (230, 20, 20), (20, 20, 230)

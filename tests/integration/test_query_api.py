@@ -15,7 +15,6 @@ import threading
 import time
 import uuid
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -24,7 +23,6 @@ import grpc
 import httpx
 import numpy as np
 import pytest
-import uvicorn
 from fastapi import FastAPI
 from PIL import Image
 from prometheus_client import REGISTRY
@@ -41,6 +39,7 @@ from ovsg.query.app import create_app
 from ovsg.query.grpc_server import create_server
 from ovsg.v1 import query_pb2, query_pb2_grpc
 from ovsg_client import OvsgClient, OvsgClientError
+from tests.servers import http_server
 
 # Object ids differ from their row numbers on purpose, so a row/id mix-up shows.
 OBJECT_IDS = [3, 7, 11, 12, 20]
@@ -66,27 +65,6 @@ def tar_gz(files: dict[str, bytes]) -> bytes:
 
 
 SMALL_ARCHIVE = tar_gz({"scene/camera-intrinsics.txt": b"525 0 320\n0 525 240\n0 0 1\n"})
-
-
-@contextmanager
-def http_server(app: FastAPI) -> Iterator[str]:
-    """uvicorn in a thread on a socket bound to a free port (bound here, so no race for it)."""
-    sock = socket.socket()
-    sock.bind(("127.0.0.1", 0))
-    port = sock.getsockname()[1]
-    server = uvicorn.Server(uvicorn.Config(app, log_level="warning", lifespan="off"))
-    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 10
-    while not server.started:
-        assert time.monotonic() < deadline and thread.is_alive(), "uvicorn did not start"
-        time.sleep(0.01)
-    try:
-        yield f"http://127.0.0.1:{port}"
-    finally:
-        server.should_exit = True
-        thread.join(10)
-        sock.close()
 
 
 @dataclass

@@ -6,6 +6,8 @@ from __future__ import annotations
 import functools
 import json
 import logging
+import signal
+import threading
 from collections.abc import Callable
 from concurrent import futures
 from typing import Any, TypeVar
@@ -85,6 +87,31 @@ def create_server(
     if port == 0:
         raise OSError(f"could not bind gRPC server to {address}")
     return server, port, health_servicer
+
+
+def serve_until_signal(
+    server: grpc.Server,
+    health_servicer: health.HealthServicer,
+    name: str,
+    port: int,
+    grace_s: float = 10.0,
+    on_started: Callable[[int], None] | None = None,
+) -> None:
+    """Start ``server``, block until SIGTERM/SIGINT, then drain: health says NOT_SERVING, no new
+    calls are taken and calls in flight get ``grace_s`` to finish."""
+    stop = threading.Event()
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, lambda *_: stop.set())
+    server.start()
+    log.info("%s serving on port %d", name, port)
+    if on_started is not None:
+        on_started(port)
+    while not stop.wait(1.0):  # a timed wait keeps the main thread responsive to signals
+        pass
+    log.info("%s stopping: finishing calls in flight (up to %.0f s)", name, grace_s)
+    health_servicer.enter_graceful_shutdown()
+    server.stop(grace_s).wait()
 
 
 def check_health(target: str, service: str = "", timeout: float = 2.0) -> bool:

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import logging
-import signal
-import threading
 from collections.abc import Callable
 
 import grpc
@@ -94,17 +92,6 @@ def serve(
 ) -> None:
     """Serve until SIGTERM/SIGINT, then stop taking calls and let running ones finish (``grace_s``)."""
     server, port, health_servicer = _build(service, address)
-    stop = threading.Event()
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            signal.signal(sig, lambda *_: stop.set())
-    server.start()
-    log.info("encoder %s serving on port %d", service.info().name, port)
-    if on_started is not None:
-        on_started(port)
-    while not stop.wait(1.0):  # a timed wait keeps the main thread responsive to signals
-        pass
-    log.info("stopping: finishing calls in flight (up to %.0f s)", grace_s)
-    health_servicer.enter_graceful_shutdown()  # health checks now say NOT_SERVING
-    server.stop(grace_s).wait()
+    name = f"encoder {service.info().name}"
+    grpc_util.serve_until_signal(server, health_servicer, name, port, grace_s, on_started)
     service.close()

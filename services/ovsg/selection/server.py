@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 import logging
-import signal
-import threading
 
 import grpc
 from grpc_health.v1.health import HealthServicer
 
 from ..common.grpc_util import create_server as create_grpc_server
-from ..common.grpc_util import from_matrix, map_errors
+from ..common.grpc_util import from_matrix, map_errors, serve_until_signal
 from ..common.interfaces import EncoderAPI
 from ..common.prompts import DEFAULT_TEMPLATE
 from ..common.selection_client import (
@@ -77,14 +75,4 @@ def serve(
     """Serve until SIGTERM/SIGINT, then stop taking calls and let running ones finish (``grace_s``)."""
     service = SelectionService(store, encoder, prompt_template=prompt_template)
     server, port, health_servicer = _build(service, address)
-    stop = threading.Event()
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            signal.signal(sig, lambda *_: stop.set())
-    server.start()
-    log.info("selection service serving on port %d", port)
-    while not stop.wait(1.0):  # a timed wait keeps the main thread responsive to signals
-        pass
-    log.info("stopping: finishing calls in flight (up to %.0f s)", grace_s)
-    health_servicer.enter_graceful_shutdown()  # health checks now say NOT_SERVING
-    server.stop(grace_s).wait()
+    serve_until_signal(server, health_servicer, "selection", port, grace_s)
