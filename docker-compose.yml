@@ -29,7 +29,10 @@ services:
 
   encoder:
     <<: *ovsg
-    command: ["encoder", "--port", "50051", "--metrics-port", "9101"]
+    depends_on:
+      redis: { condition: service_healthy }
+    # Text embeddings are cached in-process and shared across replicas in Redis.
+    command: ["encoder", "--port", "50051", "--metrics-port", "9101", "--redis-url", "redis://redis:6379/0"]
     healthcheck:
       test: ["CMD", "ovsg", "health", "127.0.0.1:50051"]
       interval: 10s

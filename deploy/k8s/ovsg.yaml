@@ -50,7 +50,7 @@ spec:
       containers:
         - name: encoder
           image: ovsg:latest
-          args: ["encoder", "--port", "50051", "--metrics-port", "9101"]
+          args: ["encoder", "--port", "50051", "--metrics-port", "9101", "--redis-url", "redis://redis:6379/0"]
           envFrom: [{ configMapRef: { name: ovsg-config } }]
           ports: [{ containerPort: 50051 }, { containerPort: 9101, name: metrics }]
           resources: { limits: { nvidia.com/gpu: 1 } }

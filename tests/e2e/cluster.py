@@ -32,6 +32,19 @@ class Cluster:
         return counts
 
 
+def _encoder_args(port: int, metrics_port: int) -> list[str]:
+    # As docker-compose.yml runs it: text embeddings shared through Redis.
+    return [
+        "encoder",
+        "--port",
+        str(port),
+        "--metrics-port",
+        str(metrics_port),
+        "--redis-url",
+        TEST_REDIS_URL,
+    ]
+
+
 @contextmanager
 def running_cluster(tmp: Path, model: str, n_encoders: int):
     enc_ports = [free_port() for _ in range(n_encoders)]
