@@ -18,9 +18,7 @@ COPY clients ./clients
 RUN pip install ./clients/python ".[clip]" torch==2.14.1 torchvision==0.29.1
 
 ARG BAKE_MODEL=""
-RUN if [ -n "$BAKE_MODEL" ]; then \
-      python -c "import open_clip,sys; a,t=sys.argv[1].split(':',1); open_clip.create_model_and_transforms(a, pretrained=t)" "$BAKE_MODEL"; \
-    fi
+RUN if [ -n "$BAKE_MODEL" ]; then ovsg encoder --fetch-weights --model "$BAKE_MODEL"; fi
 ENV HF_HUB_OFFLINE=1
 
 ENTRYPOINT ["ovsg"]

@@ -39,9 +39,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from .common.errors import OvsgError
+
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
+    except OvsgError as e:  # what the user must fix (a model without weights, bad input): no traceback
+        print(f"ovsg {args.command}: error: {e.message}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         return 130
 
