@@ -1,40 +1,47 @@
-"""``ovsg segment``: region growing alone on a point cloud file, timed like PCL's program."""
+"""``ovsg segment``: normals + region growing on a point cloud file, labels to a .npy file."""
 
 from __future__ import annotations
 
 import argparse
+import sys
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "segment",
-        help="segment a point cloud (.ply/.pcd) with region growing; writes per-point labels (.npy)",
-        description="Normals and curvature from the k-NN covariance, then PCL-style region growing. "
-        "Prints `points=N segments=S seconds=T`, where T spans normals + growing (the span PCL's "
-        "NormalEstimationOMP + RegionGrowing program reports). Labels: 0..S-1 by decreasing size, -1 "
-        "for points of segments smaller than --min-size.",
+        help="segment a point cloud (.ply/.pcd) by region growing, write per-point labels (.npy)",
+        description="Normals and curvature from the k nearest neighbours, then PCL-style region growing "
+        "(smooth mode). Labels: int32 per point, 0 = largest segment, -1 = in a segment smaller than "
+        "--min-size. Prints points=, segments=, unassigned=, seconds= (normals + growing, after the "
+        "compiled kernels are loaded), normals_seconds=, growing_seconds=.",
     )
-    p.add_argument("cloud", help="input point cloud, .ply or .pcd (positions are used)")
-    p.add_argument("--out", required=True, help="output labels, .npy (int32, one per point)")
-    p.add_argument("--knn", type=int, default=100, help="neighbours for normals and growing (100)")
-    p.add_argument("--smoothness", type=float, default=0.05, help="normal angle threshold, radians (0.05)")
-    p.add_argument("--curvature", type=float, default=1.0, help="curvature threshold for seeds (1.0)")
-    p.add_argument("--min-size", type=int, default=50, help="smaller segments stay unassigned (50)")
-    p.add_argument("--threads", type=int, default=None, help="threads (default: all cores)")
+    p.add_argument("cloud", help="input point cloud, .ply or .pcd (read with open3d)")
+    p.add_argument("--out", required=True, help="output labels, .npy")
+    p.add_argument("--knn", type=int, default=100, help="neighbours per point (default 100)")
+    p.add_argument("--smoothness", type=float, default=0.05, help="angle threshold in radians (default 0.05)")
+    p.add_argument("--curvature", type=float, default=1.0, help="curvature threshold for seeds (default 1.0)")
+    p.add_argument("--min-size", type=int, default=50, help="smallest segment kept (default 50)")
+    p.add_argument("--threads", type=int, default=None, help="compute threads (default: all cores)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
     import numpy as np
     import open3d as o3d
 
-    from .segmentation import segment_points
+    from .segmentation import segment_points, warm_up
 
-    cloud = o3d.io.read_point_cloud(args.cloud)
-    points = np.asarray(cloud.points, dtype=np.float32)
-    if len(points) == 0:
-        print(f"error: no points read from {args.cloud}")
+    path = Path(args.cloud)
+    if not path.is_file():
+        print(f"ovsg segment: no such file: {path}", file=sys.stderr)
         return 2
+    points = np.asarray(o3d.io.read_point_cloud(str(path)).points, dtype=np.float32)
+    if len(points) == 0:
+        print(f"ovsg segment: no points read from {path} (open3d reads .ply and .pcd)", file=sys.stderr)
+        return 2
+    warm_up()
     seg = segment_points(
         points,
         knn=args.knn,
@@ -43,10 +50,16 @@ def run(args: argparse.Namespace) -> int:
         min_size=args.min_size,
         threads=args.threads,
     )
-    np.save(args.out, seg.labels, allow_pickle=False)
-    seconds = seg.seconds_normals + seg.seconds_growing
+    np.save(args.out, seg.labels)
     print(
-        f"points={len(points)} segments={seg.n_segments} seconds={seconds:.3f} "
-        f"(normals {seg.seconds_normals:.3f}, growing {seg.seconds_growing:.3f}, unassigned {seg.n_unassigned})"
+        f"points={len(points)} segments={seg.n_segments} unassigned={seg.n_unassigned} "
+        f"seconds={seg.seconds_normals + seg.seconds_growing:.3f} normals_seconds={seg.seconds_normals:.3f} "
+        f"growing_seconds={seg.seconds_growing:.3f}"
     )
     return 0
+
+
+if __name__ == "__main__":  # `python -m ovsg.ingestion.segment_cli ...`, used by bench/segmentation.py
+    parser = argparse.ArgumentParser(prog="ovsg")
+    register(parser.add_subparsers(dest="command", required=True))
+    sys.exit(run(parser.parse_args(["segment", *sys.argv[1:]])))

@@ -1,0 +1,210 @@
+"""Segmentation benchmark: ovsg's normals + region growing against PCL 1.13 on the same cloud, same run.
+
+    python bench/segmentation.py [--workdir DIR] [--min-size 50] [--threads 2] [--skip-synthetic]
+
+Steps: fuse the 7-Scenes redkitchen cloud (bench/fuse_redkitchen.py) and write it as a binary
+float32 PCD; build bench/pcl/region_growing.cpp against the system's PCL (g++ + pkg-config; Debian:
+`apt-get install -y libpcl-dev`); run PCL's program and `python -m ovsg.ingestion.segment_cli`,
+each in its own process (peak RSS from wait4); compare the labels. Agreement: for every PCL segment
+of >= 100 points, the best IoU with any of our segments, averaged with the segment sizes as weights.
+Then, unless skipped, over-/under-segmentation against ground-truth instances on the synthetic room
+of tests/synthetic.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO / "bench"))
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "services"))
+
+from fuse_redkitchen import EXPECTED_POINTS, fuse_redkitchen  # noqa: E402
+
+PCL_SOURCE = REPO / "bench" / "pcl" / "region_growing.cpp"
+PCL_PACKAGES = ["pcl_segmentation", "pcl_features", "pcl_io", "pcl_search", "pcl_kdtree", "pcl_common"]
+
+
+def write_pcd(path: Path, points: np.ndarray) -> None:
+    """Binary PCD with float32 x y z: both programs read exactly the same coordinates."""
+    points = np.ascontiguousarray(points, dtype=np.float32)
+    n = len(points)
+    header = (
+        "# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\n"
+        f"COUNT 1 1 1\nWIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA binary\n"
+    )
+    with open(path, "wb") as f:
+        f.write(header.encode("ascii"))
+        f.write(points.tobytes())
+
+
+def build_pcl_program(workdir: Path) -> Path:
+    binary = workdir / "pcl_region_growing"
+    if binary.exists() and binary.stat().st_mtime > PCL_SOURCE.stat().st_mtime:
+        return binary
+    if shutil.which("pkg-config") is None or subprocess.run(["pkg-config", "--exists", *PCL_PACKAGES]).returncode:
+        sys.exit("PCL not found: apt-get install -y libpcl-dev pkg-config g++")
+    # pkg-config rather than CMake: Debian's PCLConfig.cmake pulls in a VTK target set that fails to
+    # configure without MPI's CMake files.
+    flags = subprocess.run(
+        ["pkg-config", "--cflags", "--libs", *PCL_PACKAGES], check=True, capture_output=True, text=True
+    ).stdout.split()
+    cmd = ["g++", "-O2", "-std=c++17", "-fopenmp", str(PCL_SOURCE), "-o", str(binary), *flags]
+    print("building the PCL peer:", " ".join(cmd[:6]), "... $(pkg-config ...)")
+    subprocess.run(cmd, check=True, stderr=subprocess.DEVNULL)
+    return binary
+
+
+def run_measured(cmd: list[str], env: dict[str, str] | None = None) -> tuple[str, float, float]:
+    """Run cmd; returns (stdout, wall seconds, peak RSS in GB) of that process alone."""
+    start = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=env)
+    out = proc.stdout.read() if proc.stdout else ""
+    _, status, usage = os.wait4(proc.pid, 0)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    wall = time.perf_counter() - start
+    if proc.returncode:
+        sys.exit(f"{cmd[0]} failed with exit code {proc.returncode}:\n{out}")
+    return out, wall, usage.ru_maxrss / 1e6  # ru_maxrss is in KiB on Linux
+
+
+def parse_fields(line: str) -> dict[str, float]:
+    return {key: float(value) for key, value in re.findall(r"(\w+)=([-\d.e]+)", line)}
+
+
+def best_match_agreement(reference: np.ndarray, ours: np.ndarray, min_points: int = 100) -> tuple[float, int]:
+    """Size-weighted mean over reference segments of >= min_points of the best IoU with one of ours."""
+    ref_sizes = np.bincount(reference[reference >= 0])
+    our_sizes = np.bincount(ours[ours >= 0], minlength=1)
+    both = (reference >= 0) & (ours >= 0)
+    width = np.int64(len(our_sizes))
+    pairs, overlap = np.unique(reference[both].astype(np.int64) * width + ours[both], return_counts=True)
+    ref_of, our_of = pairs // width, pairs % width
+    iou = overlap / (ref_sizes[ref_of] + our_sizes[our_of] - overlap)
+    best = np.zeros(len(ref_sizes))
+    np.maximum.at(best, ref_of, iou)
+    big = ref_sizes >= min_points
+    return float((best[big] * ref_sizes[big]).sum() / max(ref_sizes[big].sum(), 1)), int(big.sum())
+
+
+def redkitchen_versus_pcl(workdir: Path, min_size: int, threads: int) -> None:
+    cloud_path = workdir / "redkitchen.pcd"
+    start = time.perf_counter()
+    cloud = fuse_redkitchen()
+    points = np.asarray(cloud.points, dtype=np.float32)
+    n = len(points)
+    print(f"cloud: {n:,} points (fused in {time.perf_counter() - start:.1f} s)", end="")
+    if n != EXPECTED_POINTS:
+        print(
+            f"; the issue states {EXPECTED_POINTS:,} ({n - EXPECTED_POINTS:+,}): not a voxel-origin effect (floor"
+            " grids at two origins give 1,113,891 and 1,114,110); the stated count came from other fusion settings"
+        )
+    else:
+        print()
+    write_pcd(cloud_path, points)
+    del cloud, points
+
+    binary = build_pcl_program(workdir)
+    pcl_labels_path, our_labels_path = workdir / "pcl_labels.bin", workdir / "ours.npy"
+    env = dict(os.environ, OMP_NUM_THREADS=str(threads))
+    pcl_out, _, pcl_rss = run_measured(
+        [str(binary), str(cloud_path), str(pcl_labels_path), "100", "0.05", "1.0", str(min_size), str(threads)], env
+    )
+    pcl = parse_fields(pcl_out)
+    our_cmd = [sys.executable, "-m", "ovsg.ingestion.segment_cli", str(cloud_path), "--out", str(our_labels_path)]
+    our_cmd += ["--min-size", str(min_size), "--threads", str(threads)]
+    our_env = dict(env, PYTHONPATH=str(REPO / "services"))
+    our_out, _, our_rss = run_measured(our_cmd, our_env)
+    ours = parse_fields(our_out.strip().splitlines()[-1])
+
+    pcl_total = pcl["normals_seconds"] + pcl["growing_seconds"]
+    reference = np.fromfile(pcl_labels_path, dtype=np.int32)
+    labels = np.load(our_labels_path)
+    agreement, n_big = best_match_agreement(reference, labels)
+    print(
+        f"PCL 1.13:  normals {pcl['normals_seconds']:.2f} s + growing {pcl['growing_seconds']:.2f} s = "
+        f"{pcl_total:.2f} s, {int(pcl['segments'])} segments, {int((reference < 0).sum())} points unassigned, "
+        f"peak RSS {pcl_rss:.2f} GB"
+    )
+    print(
+        f"ovsg:      normals {ours['normals_seconds']:.2f} s + growing {ours['growing_seconds']:.2f} s = "
+        f"{ours['seconds']:.2f} s, {int(ours['segments'])} segments, {int(ours['unassigned'])} points unassigned, "
+        f"peak RSS {our_rss:.2f} GB"
+    )
+    print(f"speed-up:  {pcl_total / ours['seconds']:.1f}x (target >= 10x); peak RSS target <= 2.5 GB")
+    print(f"agreement: {agreement:.4f} size-weighted best-match IoU over {n_big} PCL segments of >= 100 points"
+          " (target >= 0.90)")
+
+
+def synthetic_room_quality(min_size: int, voxel: float = 0.02) -> None:
+    """Over-/under-segmentation against the ground-truth instances of tests/synthetic's room."""
+    try:
+        from tests.synthetic.scene import make_room_scene
+    except ImportError as exc:
+        print(f"synthetic room: skipped ({exc})")
+        return
+    import open3d as o3d
+
+    from ovsg.ingestion.segmentation import segment_points
+
+    scene = make_room_scene()
+    fused = o3d.geometry.PointCloud()
+    intrinsic = o3d.camera.PinholeCameraIntrinsic(
+        scene.width, scene.height, scene.K[0, 0], scene.K[1, 1], scene.K[0, 2], scene.K[1, 2]
+    )
+    for i in range(len(scene.poses)):
+        _, depth, _ = scene.render(i)
+        fused += o3d.geometry.PointCloud.create_from_depth_image(
+            o3d.geometry.Image(depth), intrinsic, np.linalg.inv(scene.poses[i]), depth_scale=1.0, depth_trunc=10.0
+        )
+    points = np.asarray(fused.voxel_down_sample(voxel).points, dtype=np.float32)
+    truth = scene.instance_at(points)
+    seg = segment_points(points, min_size=min_size)
+    labels = seg.labels
+    # Under-segmentation: points in segments whose majority instance holds < 90% of them.
+    impure = 0
+    for s in range(seg.n_segments):
+        ids = truth[labels == s]
+        impure += len(ids) if np.bincount(ids).max() < 0.9 * len(ids) else 0
+    assigned = int((labels >= 0).sum())
+    # Over-segmentation: instances whose largest segment holds < 90% of them; segments per instance.
+    split, per_instance = 0, []
+    instances = [i for i in np.unique(truth) if i > 0 and (truth == i).sum() >= 100]
+    for i in instances:
+        own = labels[truth == i]
+        counts = np.bincount(own[own >= 0], minlength=1)
+        split += counts.max() < 0.9 * len(own)
+        per_instance.append(int((counts >= 0.05 * len(own)).sum()))
+    print(
+        f"synthetic room ({len(points):,} points at {voxel * 100:.0f} cm, {len(instances)} instances, "
+        f"{seg.n_segments} segments): under-segmented points {impure / max(assigned, 1):.3f}, "
+        f"over-segmented instances {split}/{len(instances)}, segments (>= 5%) per instance "
+        f"{np.mean(per_instance):.2f}"
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--workdir", type=Path, default=Path("/tmp/ovsg-bench-segmentation"))
+    parser.add_argument("--min-size", type=int, default=50)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--skip-synthetic", action="store_true")
+    args = parser.parse_args()
+    args.workdir.mkdir(parents=True, exist_ok=True)
+    redkitchen_versus_pcl(args.workdir, args.min_size, args.threads)
+    if not args.skip_synthetic:
+        synthetic_room_quality(args.min_size)
+
+
+if __name__ == "__main__":
+    main()

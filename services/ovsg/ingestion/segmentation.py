@@ -1,0 +1,182 @@
+"""Normals, curvature and region growing with the semantics of PCL's RegionGrowing (smooth mode).
+
+Normals and curvature come from the covariance of each point's k nearest neighbours (the point
+included), curvature = l0 / (l0 + l1 + l2) as in PCL's NormalEstimation. Region growing visits
+seeds by increasing curvature (ties: lower input index first); an unlabelled neighbour of the
+current point joins its region when |n_current . n_neighbour| >= cos(smoothness), and is expanded in
+turn when its curvature is <= the curvature threshold. Segments outside [min_size, max_size] are
+dropped as in PCL; their points keep label -1. The k-NN is computed once (exact, see
+_segmentation_kernels) and shared by both stages.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from ..common.errors import InvalidInput
+from . import _segmentation_kernels as kernels
+
+# Mean points per occupied grid cell that the cell size is tuned to (search speed only; the k-NN is
+# exact for any cell size). Measured on the 1 cm redkitchen cloud, see docs/segmentation.md.
+TARGET_POINTS_PER_CELL = 8.0
+_MAX_CELLS = 1 << 25  # dense cell index: 128 MB of int32 at most; beyond, cells are coarsened
+
+
+@dataclass
+class Segmentation:
+    labels: np.ndarray  # (N,) int32, 0..n_segments-1 by decreasing size, -1 = dropped by min/max size
+    normals: np.ndarray  # (N, 3) float32, unit, oriented towards the origin (PCL's default viewpoint)
+    curvature: np.ndarray  # (N,) float32
+    n_segments: int
+    n_unassigned: int
+    seconds_normals: float  # kNN + covariance + eigen
+    seconds_growing: float
+
+
+@contextmanager
+def _numba_threads(threads: int | None):
+    previous = numba.get_num_threads()
+    numba.set_num_threads(min(threads or numba.config.NUMBA_NUM_THREADS, numba.config.NUMBA_NUM_THREADS))
+    try:
+        yield
+    finally:
+        numba.set_num_threads(previous)
+
+
+def _grid_dims(extent: np.ndarray, h: float) -> np.ndarray:
+    return (np.floor(extent / h).astype(np.int64) + 1).clip(min=1)
+
+
+def _choose_cell_size(points: np.ndarray, origin: np.ndarray, extent: np.ndarray) -> float:
+    """Cell size giving about TARGET_POINTS_PER_CELL points per occupied cell.
+
+    Occupancy grows like h^e with e = 2 on surfaces, 3 in volumes; e is re-estimated from each
+    measurement, so two or three cheap occupancy counts suffice.
+    """
+    n = len(points)
+    span = float(extent.max()) or 1.0
+    h = max(span / 1024.0, (float(np.prod(np.maximum(extent, span / 1024.0))) / n) ** (1 / 3))
+    exponent, last = 2.0, None
+    for _ in range(4):
+        dims = _grid_dims(extent, h)
+        while int(np.prod(dims)) > _MAX_CELLS:
+            h *= 1.5
+            dims = _grid_dims(extent, h)
+        occupancy = n / kernels.occupied_cells(points, origin, h, dims)
+        if last is not None and occupancy != last[1] and h != last[0]:
+            exponent = float(np.clip(math.log(occupancy / last[1]) / math.log(h / last[0]), 1.0, 3.0))
+        if 0.75 * TARGET_POINTS_PER_CELL <= occupancy <= 1.33 * TARGET_POINTS_PER_CELL:
+            break
+        last = (h, occupancy)
+        h *= (TARGET_POINTS_PER_CELL / occupancy) ** (1.0 / exponent)
+    return h
+
+
+def _knn_normals(points: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Exact k-NN, normals and curvature, all in grid order. Returns (order, nbr, normals, curvature)."""
+    origin = points.min(axis=0).astype(np.float64)
+    extent = points.max(axis=0).astype(np.float64) - origin
+    h = _choose_cell_size(points, origin, extent)
+    dims = _grid_dims(extent, h)
+    cells = np.floor((points - origin) / h).astype(np.int32)
+    np.clip(cells, 0, (dims - 1).astype(np.int32), out=cells)
+    order, cell_start = kernels.sort_by_cell(cells, dims)
+    xs, ys, zs = (np.ascontiguousarray(points[order, axis]) for axis in range(3))
+    cells = cells[order]
+    block_start = kernels.run_starts(cells)
+    n = len(points)
+    nbr = np.empty((n, k), dtype=np.int32)
+    normals = np.empty((n, 3), dtype=np.float32)
+    curvature = np.empty(n, dtype=np.float32)
+    kernels.knn_normals(
+        xs, ys, zs, cell_start, dims, origin, h, k, block_start, np.zeros(3), nbr, normals, curvature
+    )
+    return order, nbr, normals, curvature
+
+
+def _seed_order(curvature: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """Grid positions by increasing curvature, ties by input index: one sort of packed uint64 keys."""
+    # Non-negative float32 bit patterns order like the floats themselves.
+    keys = (curvature.view(np.uint32).astype(np.uint64) << np.uint64(32)) | order.astype(np.uint64)
+    keys.sort()
+    position_of_input = np.empty_like(order)
+    position_of_input[order] = np.arange(len(order), dtype=order.dtype)
+    return position_of_input[(keys & np.uint64(0xFFFFFFFF)).astype(np.int64)]
+
+
+def _relabel(raw: np.ndarray, sizes: np.ndarray, min_size: int, max_size: int | None) -> tuple[np.ndarray, int]:
+    """Drop segments outside [min_size, max_size]; number the rest by decreasing size (ties: creation)."""
+    keep = sizes >= min_size
+    if max_size is not None:
+        keep &= sizes <= max_size
+    kept = np.flatnonzero(keep)
+    ranked = kept[np.argsort(-sizes[kept], kind="stable")]
+    new_id = np.full(len(sizes), -1, dtype=np.int32)
+    new_id[ranked] = np.arange(len(ranked), dtype=np.int32)
+    return new_id[raw], len(ranked)
+
+
+def warm_up() -> None:
+    """Load (or, the first time on a machine, compile) the kernels, so that later calls time only work.
+
+    numba caches the machine code next to the module (or in NUMBA_CACHE_DIR); loading it takes a
+    fraction of a second, compiling it anew tens of seconds.
+    """
+    grid = np.stack(np.meshgrid(np.arange(8), np.arange(8), np.arange(2)), -1).reshape(-1, 3)
+    segment_points(grid.astype(np.float32), knn=10, min_size=1)
+
+
+def segment_points(
+    points: np.ndarray,
+    knn: int = 100,
+    smoothness_rad: float = 0.05,
+    curvature_threshold: float = 1.0,
+    min_size: int = 50,
+    max_size: int | None = None,
+    threads: int | None = None,
+) -> Segmentation:
+    """Segment an (N, 3) cloud by region growing over its k nearest neighbours (see module doc)."""
+    points = np.asarray(points)
+    if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:
+        raise InvalidInput(f"points must have shape (N, 3) with N > 0, got {points.shape}")
+    if not np.isfinite(points).all():
+        raise InvalidInput("points contain NaN or infinite coordinates")
+    if knn < 3:
+        raise InvalidInput(f"knn must be at least 3 (a plane needs 3 points), got {knn}")
+    if len(points) >= 2**31:
+        raise InvalidInput("at most 2^31 - 1 points are supported (int32 indices)")
+    points = np.ascontiguousarray(points, dtype=np.float32)
+    k = min(knn, len(points))
+    with _numba_threads(threads):
+        start = time.perf_counter()
+        order, nbr, normals, curvature = _knn_normals(points, k)
+        mid = time.perf_counter()
+        # PCL compares float32 normals with a float32 cosine.
+        cos_threshold = np.float32(math.cos(np.float32(smoothness_rad)))
+        n_smooth = kernels.keep_smooth_neighbours(nbr, normals, cos_threshold)
+        raw, sizes = kernels.grow_regions(
+            nbr, n_smooth, curvature, _seed_order(curvature, order), np.float32(curvature_threshold)
+        )
+        labels_grid, n_segments = _relabel(raw, sizes, min_size, max_size)
+        end = time.perf_counter()
+    labels = np.empty(len(points), dtype=np.int32)
+    labels[order] = labels_grid
+    normals_out = np.empty_like(normals)
+    normals_out[order] = normals
+    curvature_out = np.empty_like(curvature)
+    curvature_out[order] = curvature
+    return Segmentation(
+        labels=labels,
+        normals=normals_out,
+        curvature=curvature_out,
+        n_segments=n_segments,
+        n_unassigned=int(np.count_nonzero(labels < 0)),
+        seconds_normals=mid - start,
+        seconds_growing=end - mid,
+    )
