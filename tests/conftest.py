@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import random
 import socket
 import uuid
 from pathlib import Path
@@ -15,10 +16,23 @@ REDKITCHEN = SHARED_DATA / "7scenes-redkitchen"
 TEST_REDIS_URL = os.environ.get("OVSG_TEST_REDIS_URL", "redis://127.0.0.1:6379/15")
 
 
+_rng = random.Random()
+
+
 def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    """A port a child process can bind a moment later. Not from bind(0): that hands out ports of
+    the ephemeral range, which outgoing connections (gRPC, Redis) also take as source ports and so
+    steal before the child binds. Picked below that range and checked free on every interface."""
+    low, _ = (int(v) for v in Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split())
+    for _ in range(200):
+        port = _rng.randrange(max(1024, low - 12000), low)
+        with socket.socket() as s:
+            try:
+                s.bind(("0.0.0.0", port))
+            except OSError:
+                continue
+            return port
+    raise RuntimeError("no free port found below the ephemeral range")
 
 
 @pytest.fixture
