@@ -41,14 +41,20 @@ def fuse_redkitchen(
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("out", type=Path, help="output .ply or .pcd")
     parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
     args = parser.parse_args()
     start = time.perf_counter()
     cloud = fuse_redkitchen(args.data)
     n = len(cloud.points)
-    note = "" if n == EXPECTED_POINTS else f" (expected {EXPECTED_POINTS:,}, difference {n - EXPECTED_POINTS:+,})"
+    note = (
+        ""
+        if n == EXPECTED_POINTS
+        else f" (expected {EXPECTED_POINTS:,}, difference {n - EXPECTED_POINTS:+,})"
+    )
     print(f"fused points={n:,}{note} seconds={time.perf_counter() - start:.1f}")
     o3d.io.write_point_cloud(str(args.out), cloud, write_ascii=False)
 

@@ -5,8 +5,9 @@
 Steps: fuse the 7-Scenes redkitchen cloud (bench/fuse_redkitchen.py) and write it as a binary
 float32 PCD; build bench/pcl/region_growing.cpp against the system's PCL (g++ + pkg-config; Debian:
 `apt-get install -y libpcl-dev`); run PCL's program and `python -m ovsg.ingestion.segment_cli`,
-each in its own process (peak RSS from wait4); compare the labels. Agreement: for every PCL segment
-of >= 100 points, the best IoU with any of our segments, averaged with the segment sizes as weights.
+each in its own process (each reports its own peak RSS); compare the labels. Agreement: for every
+PCL segment of >= 100 points, the best IoU with any of our segments, averaged with the segment
+sizes as weights.
 Then, unless skipped, over-/under-segmentation against ground-truth instances on the synthetic room
 of tests/synthetic.
 """
@@ -52,7 +53,10 @@ def build_pcl_program(workdir: Path) -> Path:
     binary = workdir / "pcl_region_growing"
     if binary.exists() and binary.stat().st_mtime > PCL_SOURCE.stat().st_mtime:
         return binary
-    if shutil.which("pkg-config") is None or subprocess.run(["pkg-config", "--exists", *PCL_PACKAGES]).returncode:
+    if (
+        shutil.which("pkg-config") is None
+        or subprocess.run(["pkg-config", "--exists", *PCL_PACKAGES]).returncode
+    ):
         sys.exit("PCL not found: apt-get install -y libpcl-dev pkg-config g++")
     # pkg-config rather than CMake: Debian's PCLConfig.cmake pulls in a VTK target set that fails to
     # configure without MPI's CMake files.
@@ -65,21 +69,13 @@ def build_pcl_program(workdir: Path) -> Path:
     return binary
 
 
-def run_measured(cmd: list[str], env: dict[str, str] | None = None) -> tuple[str, float, float]:
-    """Run cmd; returns (stdout, wall seconds, peak RSS in GB) of that process alone."""
-    start = time.perf_counter()
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=env)
-    out = proc.stdout.read() if proc.stdout else ""
-    _, status, usage = os.wait4(proc.pid, 0)
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    wall = time.perf_counter() - start
+def run(cmd: list[str], env: dict[str, str]) -> dict[str, float]:
+    """Run cmd; the key=value fields of its last output line (both programs report their own peak
+    RSS as VmHWM: a child's ru_maxrss would include this process's fused cloud, copied at fork)."""
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
     if proc.returncode:
-        sys.exit(f"{cmd[0]} failed with exit code {proc.returncode}:\n{out}")
-    return out, wall, usage.ru_maxrss / 1e6  # ru_maxrss is in KiB on Linux
-
-
-def parse_fields(line: str) -> dict[str, float]:
-    return {key: float(value) for key, value in re.findall(r"(\w+)=([-\d.e]+)", line)}
+        sys.exit(f"{cmd[0]} failed with exit code {proc.returncode}:\n{proc.stdout}{proc.stderr}")
+    return {key: float(value) for key, value in re.findall(r"(\w+)=([-\d.e]+)", proc.stdout.splitlines()[-1])}
 
 
 def best_match_agreement(reference: np.ndarray, ours: np.ndarray, min_points: int = 100) -> tuple[float, int]:
@@ -105,45 +101,44 @@ def redkitchen_versus_pcl(workdir: Path, min_size: int, threads: int) -> None:
     n = len(points)
     print(f"cloud: {n:,} points (fused in {time.perf_counter() - start:.1f} s)", end="")
     if n != EXPECTED_POINTS:
-        print(
-            f"; the issue states {EXPECTED_POINTS:,} ({n - EXPECTED_POINTS:+,}): not a voxel-origin effect (floor"
-            " grids at two origins give 1,113,891 and 1,114,110); the stated count came from other fusion settings"
-        )
+        # Not a voxel-origin effect: floor grids at two origins give 1,113,891 and 1,114,110.
+        print(f"; the issue states {EXPECTED_POINTS:,} ({n - EXPECTED_POINTS:+,}; not a voxel-origin effect)")
     else:
         print()
     write_pcd(cloud_path, points)
     del cloud, points
 
     binary = build_pcl_program(workdir)
-    pcl_labels_path, our_labels_path = workdir / "pcl_labels.bin", workdir / "ours.npy"
+    pcl_labels, our_labels = workdir / "pcl_labels.bin", workdir / "ours.npy"
     env = dict(os.environ, OMP_NUM_THREADS=str(threads))
-    pcl_out, _, pcl_rss = run_measured(
-        [str(binary), str(cloud_path), str(pcl_labels_path), "100", "0.05", "1.0", str(min_size), str(threads)], env
-    )
-    pcl = parse_fields(pcl_out)
-    our_cmd = [sys.executable, "-m", "ovsg.ingestion.segment_cli", str(cloud_path), "--out", str(our_labels_path)]
+    settings = [
+        "100",
+        "0.05",
+        "1.0",
+        str(min_size),
+        str(threads),
+    ]  # k, smoothness, curvature, min size, threads
+    pcl = run([str(binary), str(cloud_path), str(pcl_labels), *settings], env)
+    our_cmd = [sys.executable, "-m", "ovsg.ingestion.segment_cli", str(cloud_path), "--out", str(our_labels)]
     our_cmd += ["--min-size", str(min_size), "--threads", str(threads)]
-    our_env = dict(env, PYTHONPATH=str(REPO / "services"))
-    our_out, _, our_rss = run_measured(our_cmd, our_env)
-    ours = parse_fields(our_out.strip().splitlines()[-1])
+    ours = run(our_cmd, dict(env, PYTHONPATH=str(REPO / "services")))
 
-    pcl_total = pcl["normals_seconds"] + pcl["growing_seconds"]
-    reference = np.fromfile(pcl_labels_path, dtype=np.int32)
-    labels = np.load(our_labels_path)
-    agreement, n_big = best_match_agreement(reference, labels)
+    pcl["seconds"] = pcl["normals_seconds"] + pcl["growing_seconds"]
+    reference = np.fromfile(pcl_labels, dtype=np.int32)
+    pcl["unassigned"] = int((reference < 0).sum())
+    for name, row in (("PCL 1.13", pcl), ("ovsg", ours)):
+        normals, growing, total = row["normals_seconds"], row["growing_seconds"], row["seconds"]
+        print(
+            f"{name + ':':10} normals {normals:.2f} s + growing {growing:.2f} s = {total:.2f} s, "
+            f"{int(row['segments'])} segments, {int(row['unassigned'])} points unassigned, "
+            f"peak RSS {row['peak_rss_mb'] / 1024:.2f} GB"
+        )
+    agreement, n_big = best_match_agreement(reference, np.load(our_labels))
+    print(f"speed-up:  {pcl['seconds'] / ours['seconds']:.1f}x (target >= 10x); peak RSS target <= 2.5 GB")
     print(
-        f"PCL 1.13:  normals {pcl['normals_seconds']:.2f} s + growing {pcl['growing_seconds']:.2f} s = "
-        f"{pcl_total:.2f} s, {int(pcl['segments'])} segments, {int((reference < 0).sum())} points unassigned, "
-        f"peak RSS {pcl_rss:.2f} GB"
+        f"agreement: {agreement:.4f} size-weighted best-match IoU over {n_big} PCL segments of >= 100 points "
+        "(target >= 0.90)"
     )
-    print(
-        f"ovsg:      normals {ours['normals_seconds']:.2f} s + growing {ours['growing_seconds']:.2f} s = "
-        f"{ours['seconds']:.2f} s, {int(ours['segments'])} segments, {int(ours['unassigned'])} points unassigned, "
-        f"peak RSS {our_rss:.2f} GB"
-    )
-    print(f"speed-up:  {pcl_total / ours['seconds']:.1f}x (target >= 10x); peak RSS target <= 2.5 GB")
-    print(f"agreement: {agreement:.4f} size-weighted best-match IoU over {n_big} PCL segments of >= 100 points"
-          " (target >= 0.90)")
 
 
 def synthetic_room_quality(min_size: int, voxel: float = 0.02) -> None:
@@ -165,7 +160,11 @@ def synthetic_room_quality(min_size: int, voxel: float = 0.02) -> None:
     for i in range(len(scene.poses)):
         _, depth, _ = scene.render(i)
         fused += o3d.geometry.PointCloud.create_from_depth_image(
-            o3d.geometry.Image(depth), intrinsic, np.linalg.inv(scene.poses[i]), depth_scale=1.0, depth_trunc=10.0
+            o3d.geometry.Image(depth),
+            intrinsic,
+            np.linalg.inv(scene.poses[i]),
+            depth_scale=1.0,
+            depth_trunc=10.0,
         )
     points = np.asarray(fused.voxel_down_sample(voxel).points, dtype=np.float32)
     truth = scene.instance_at(points)
@@ -194,7 +193,9 @@ def synthetic_room_quality(min_size: int, voxel: float = 0.02) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--workdir", type=Path, default=Path("/tmp/ovsg-bench-segmentation"))
     parser.add_argument("--min-size", type=int, default=50)
     parser.add_argument("--threads", type=int, default=2)

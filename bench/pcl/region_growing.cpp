@@ -1,6 +1,6 @@
 // PCL peer of ovsg's segmentation: NormalEstimationOMP (k nearest) + RegionGrowing (smooth mode).
 // Usage: pcl_region_growing CLOUD.pcd LABELS.bin [knn smoothness curvature min_size threads [NORMALS.bin]]
-// Prints "normals_seconds=... growing_seconds=... segments=..."; LABELS.bin is int32 per point
+// Prints "points=... normals_seconds=... growing_seconds=... segments=... peak_rss_mb=..."; LABELS.bin is int32 per point
 // (cluster number in PCL's output order, -1 = in no cluster); NORMALS.bin, if named, is float32
 // nx ny nz curvature per point.
 #include <pcl/features/normal_3d_omp.h>
@@ -13,8 +13,17 @@
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
+#include <sstream>
 #include <string>
 #include <vector>
+
+// Peak resident set of this process image in MB (VmHWM; ru_maxrss would include a forking parent).
+static double peak_rss_mb() {
+  std::ifstream status("/proc/self/status");
+  for (std::string line; std::getline(status, line);)
+    if (line.rfind("VmHWM:", 0) == 0) return std::stod(line.substr(6)) / 1024.0;
+  return -1.0;
+}
 
 int main(int argc, char** argv) {
   if (argc < 3) {
@@ -68,7 +77,7 @@ int main(int argc, char** argv) {
   }
   const double normals_s = std::chrono::duration<double>(t1 - t0).count();
   const double growing_s = std::chrono::duration<double>(t2 - t1).count();
-  std::printf("points=%zu normals_seconds=%.3f growing_seconds=%.3f segments=%zu\n", cloud->size(), normals_s,
-              growing_s, clusters.size());
+  std::printf("points=%zu normals_seconds=%.3f growing_seconds=%.3f segments=%zu peak_rss_mb=%.0f\n", cloud->size(),
+              normals_s, growing_s, clusters.size(), peak_rss_mb());
   return 0;
 }

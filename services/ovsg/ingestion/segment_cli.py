@@ -13,7 +13,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Normals and curvature from the k nearest neighbours, then PCL-style region growing "
         "(smooth mode). Labels: int32 per point, 0 = largest segment, -1 = in a segment smaller than "
         "--min-size. Prints points=, segments=, unassigned=, seconds= (normals + growing, after the "
-        "compiled kernels are loaded), normals_seconds=, growing_seconds=.",
+        "compiled kernels are loaded), normals_seconds=, growing_seconds=, peak_rss_mb=.",
     )
     p.add_argument("cloud", help="input point cloud, .ply or .pcd (read with open3d)")
     p.add_argument("--out", required=True, help="output labels, .npy")
@@ -54,9 +54,23 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"points={len(points)} segments={seg.n_segments} unassigned={seg.n_unassigned} "
         f"seconds={seg.seconds_normals + seg.seconds_growing:.3f} normals_seconds={seg.seconds_normals:.3f} "
-        f"growing_seconds={seg.seconds_growing:.3f}"
+        f"growing_seconds={seg.seconds_growing:.3f} peak_rss_mb={_peak_rss_mb():.0f}"
     )
     return 0
+
+
+def _peak_rss_mb() -> float:
+    """Peak resident set of this process image (VmHWM; ru_maxrss would include a forking parent's)."""
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
 if __name__ == "__main__":  # `python -m ovsg.ingestion.segment_cli ...`, used by bench/segmentation.py

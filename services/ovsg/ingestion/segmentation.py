@@ -5,8 +5,8 @@ included), curvature = l0 / (l0 + l1 + l2) as in PCL's NormalEstimation. Region 
 seeds by increasing curvature (ties: lower input index first); an unlabelled neighbour of the
 current point joins its region when |n_current . n_neighbour| >= cos(smoothness), and is expanded in
 turn when its curvature is <= the curvature threshold. Segments outside [min_size, max_size] are
-dropped as in PCL; their points keep label -1. The k-NN is computed once (exact, see
-_segmentation_kernels) and shared by both stages.
+dropped as in PCL; their points keep label -1. The k-NN is computed once (exact, see _seg_knn)
+and shared by both stages.
 """
 
 from __future__ import annotations
@@ -20,12 +20,12 @@ import numba
 import numpy as np
 
 from ..common.errors import InvalidInput
-from . import _segmentation_kernels as kernels
+from . import _seg_growing, _seg_knn
 
 # Mean points per occupied grid cell that the cell size is tuned to (search speed only; the k-NN is
 # exact for any cell size). Measured on the 1 cm redkitchen cloud, see docs/segmentation.md.
-TARGET_POINTS_PER_CELL = 8.0
-_MAX_CELLS = 1 << 25  # dense cell index: 128 MB of int32 at most; beyond, cells are coarsened
+TARGET_POINTS_PER_CELL = 20.0
+_MAX_CELLS = 1 << 25  # dense cell index: 128 MB of int32 at most (see _grid for clouds that need more)
 
 
 @dataclass
@@ -53,11 +53,14 @@ def _grid_dims(extent: np.ndarray, h: float) -> np.ndarray:
     return (np.floor(extent / h).astype(np.int64) + 1).clip(min=1)
 
 
-def _choose_cell_size(points: np.ndarray, origin: np.ndarray, extent: np.ndarray) -> float:
+def _choose_cell_size(
+    points: np.ndarray, origin: np.ndarray, extent: np.ndarray, coarsen: bool
+) -> float | None:
     """Cell size giving about TARGET_POINTS_PER_CELL points per occupied cell.
 
     Occupancy grows like h^e with e = 2 on surfaces, 3 in volumes; e is re-estimated from each
-    measurement, so two or three cheap occupancy counts suffice.
+    measurement, so two or three cheap occupancy counts suffice. When the grid would exceed
+    _MAX_CELLS: None, or (coarsen) the finest cell size that fits.
     """
     n = len(points)
     span = float(extent.max()) or 1.0
@@ -65,10 +68,13 @@ def _choose_cell_size(points: np.ndarray, origin: np.ndarray, extent: np.ndarray
     exponent, last = 2.0, None
     for _ in range(4):
         dims = _grid_dims(extent, h)
-        while int(np.prod(dims)) > _MAX_CELLS:
-            h *= 1.5
-            dims = _grid_dims(extent, h)
-        occupancy = n / kernels.occupied_cells(points, origin, h, dims)
+        if int(np.prod(dims)) > _MAX_CELLS:
+            if not coarsen:
+                return None
+            while int(np.prod(dims)) > _MAX_CELLS:
+                h *= 1.25
+                dims = _grid_dims(extent, h)
+        occupancy = n / _seg_knn.occupied_cells(points, origin, h, dims)
         if last is not None and occupancy != last[1] and h != last[0]:
             exponent = float(np.clip(math.log(occupancy / last[1]) / math.log(h / last[0]), 1.0, 3.0))
         if 0.75 * TARGET_POINTS_PER_CELL <= occupancy <= 1.33 * TARGET_POINTS_PER_CELL:
@@ -78,25 +84,34 @@ def _choose_cell_size(points: np.ndarray, origin: np.ndarray, extent: np.ndarray
     return h
 
 
-def _knn_normals(points: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Exact k-NN, normals and curvature, all in grid order. Returns (order, nbr, normals, curvature)."""
+def _grid(points: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+    """(origin, cell size, cells per axis) of the search grid.
+
+    The grid spans the bounding box unless a few far outliers make it too sparse; then it spans
+    the 0.1-99.9% quantiles and the kernels clamp the outliers into its border cells.
+    """
     origin = points.min(axis=0).astype(np.float64)
     extent = points.max(axis=0).astype(np.float64) - origin
-    h = _choose_cell_size(points, origin, extent)
-    dims = _grid_dims(extent, h)
-    cells = np.floor((points - origin) / h).astype(np.int32)
-    np.clip(cells, 0, (dims - 1).astype(np.int32), out=cells)
-    order, cell_start = kernels.sort_by_cell(cells, dims)
-    xs, ys, zs = (np.ascontiguousarray(points[order, axis]) for axis in range(3))
-    cells = cells[order]
-    block_start = kernels.run_starts(cells)
+    h = _choose_cell_size(points, origin, extent, coarsen=False)
+    if h is None:
+        low, high = np.quantile(points, [0.001, 0.999], axis=0).astype(np.float64)
+        origin, extent = low, high - low
+        h = _choose_cell_size(points, origin, extent, coarsen=True)
+    return origin, h, _grid_dims(extent, h)
+
+
+def _knn_normals(points: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Exact k-NN, normals and curvature, all in grid order. Returns (order, nbr, normals, curvature)."""
+    origin, h, dims = _grid(points)
+    order, cell_start, xs, ys, zs = _seg_knn.sort_by_cell(points, origin, h, dims)
+    occupied = np.flatnonzero(np.diff(cell_start))
+    block_start = np.append(cell_start[occupied], len(points)).astype(np.int64)  # a block per occupied cell
     n = len(points)
     nbr = np.empty((n, k), dtype=np.int32)
     normals = np.empty((n, 3), dtype=np.float32)
     curvature = np.empty(n, dtype=np.float32)
-    kernels.knn_normals(
-        xs, ys, zs, cell_start, dims, origin, h, k, block_start, np.zeros(3), nbr, normals, curvature
-    )
+    grid = (cell_start, dims, origin, h)
+    _seg_knn.knn_normals(xs, ys, zs, grid, k, block_start, np.zeros(3), nbr, normals, curvature)
     return order, nbr, normals, curvature
 
 
@@ -110,7 +125,9 @@ def _seed_order(curvature: np.ndarray, order: np.ndarray) -> np.ndarray:
     return position_of_input[(keys & np.uint64(0xFFFFFFFF)).astype(np.int64)]
 
 
-def _relabel(raw: np.ndarray, sizes: np.ndarray, min_size: int, max_size: int | None) -> tuple[np.ndarray, int]:
+def _relabel(
+    raw: np.ndarray, sizes: np.ndarray, min_size: int, max_size: int | None
+) -> tuple[np.ndarray, int]:
     """Drop segments outside [min_size, max_size]; number the rest by decreasing size (ties: creation)."""
     keep = sizes >= min_size
     if max_size is not None:
@@ -125,8 +142,8 @@ def _relabel(raw: np.ndarray, sizes: np.ndarray, min_size: int, max_size: int | 
 def warm_up() -> None:
     """Load (or, the first time on a machine, compile) the kernels, so that later calls time only work.
 
-    numba caches the machine code next to the module (or in NUMBA_CACHE_DIR); loading it takes a
-    fraction of a second, compiling it anew tens of seconds.
+    numba caches the machine code next to the modules (or in NUMBA_CACHE_DIR): loading it takes
+    about 1 s, compiling it anew about 14 s (measured on the 2-core development machine).
     """
     grid = np.stack(np.meshgrid(np.arange(8), np.arange(8), np.arange(2)), -1).reshape(-1, 3)
     segment_points(grid.astype(np.float32), knn=10, min_size=1)
@@ -158,19 +175,19 @@ def segment_points(
         order, nbr, normals, curvature = _knn_normals(points, k)
         mid = time.perf_counter()
         # PCL compares float32 normals with a float32 cosine.
-        cos_threshold = np.float32(math.cos(np.float32(smoothness_rad)))
-        n_smooth = kernels.keep_smooth_neighbours(nbr, normals, cos_threshold)
-        raw, sizes = kernels.grow_regions(
+        cos_threshold = np.cos(np.float32(smoothness_rad))
+        n_smooth = _seg_growing.keep_smooth_neighbours(nbr, normals, cos_threshold)
+        raw, sizes = _seg_growing.grow_regions(
             nbr, n_smooth, curvature, _seed_order(curvature, order), np.float32(curvature_threshold)
         )
         labels_grid, n_segments = _relabel(raw, sizes, min_size, max_size)
+        labels = np.empty(len(points), dtype=np.int32)
+        labels[order] = labels_grid
+        normals_out = np.empty_like(normals)
+        normals_out[order] = normals
+        curvature_out = np.empty_like(curvature)
+        curvature_out[order] = curvature
         end = time.perf_counter()
-    labels = np.empty(len(points), dtype=np.int32)
-    labels[order] = labels_grid
-    normals_out = np.empty_like(normals)
-    normals_out[order] = normals
-    curvature_out = np.empty_like(curvature)
-    curvature_out[order] = curvature
     return Segmentation(
         labels=labels,
         normals=normals_out,

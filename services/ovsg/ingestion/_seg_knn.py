@@ -1,13 +1,15 @@
-"""Compiled kernels of the segmentation: exact grid k-NN fused with normal estimation, region growing.
+"""Compiled exact k-NN on a uniform grid, fused with normal and curvature estimation.
 
 Hand-written (numba) because no library in the stack is fast enough at k = 100 on a million points:
-scipy's cKDTree takes 16 s with 2 workers on the benchmark cloud, open3d's KD-tree is single-query,
-and library eigen solvers would need an (N, 3, 3) covariance array first. Here the search exploits
-the bounded density of a voxel-downsampled cloud (a uniform grid of cells), and covariance and
-eigen step run while the neighbours are still in cache.
+scipy's cKDTree takes 16 s with 2 workers on the benchmark cloud, open3d's KD-tree answers one
+query per call, and library eigen solvers would need an (N, 3, 3) covariance array first. The
+search exploits the bounded density of a voxel-downsampled cloud; covariance and eigen step run
+while the neighbours are still in cache.
 
 Grid layout: points are sorted by cell key (x * ny + y) * nz + z (a counting sort), so the cells of
-one (x, y) column that a search region spans are one contiguous run of the sorted arrays.
+one (x, y) column that a search region spans are one contiguous run of the sorted arrays. Each
+occupied cell is a block of queries sharing one buffer of candidates: the points within a radius
+of the block's bounding box.
 """
 
 from __future__ import annotations
@@ -17,25 +19,32 @@ import math
 import numba as nb
 import numpy as np
 
+from ._seg_compress import compact
+
 # OpenMP first: thread-safe (the worker may segment from several threads) and, unlike an outdated
 # TBB, it loads without a warning.
 nb.config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
 
 _JIT = dict(cache=True, nogil=True)
-RADIUS_MARGIN = 1.15  # search radius of a cell = this x the previous cell's widest k-th distance
+RADIUS_MARGIN = 1.15  # search radius of a block = this x the previous block's widest k-th distance
+
+
+@nb.njit(**_JIT)
+def _cell_key(x, y, z, origin, h, dims):
+    """Key (cx * ny + cy) * nz + cz of the cell holding (x, y, z), clamped to the grid."""
+    cx = min(max(int(math.floor((x - origin[0]) / h)), 0), dims[0] - 1)
+    cy = min(max(int(math.floor((y - origin[1]) / h)), 0), dims[1] - 1)
+    cz = min(max(int(math.floor((z - origin[2]) / h)), 0), dims[2] - 1)
+    return (cx * dims[1] + cy) * dims[2] + cz
 
 
 @nb.njit(**_JIT)
 def occupied_cells(points: np.ndarray, origin: np.ndarray, h: float, dims: np.ndarray) -> int:
     """Number of distinct cells of size h (grid from origin, dims cells per axis) holding points."""
-    nx, ny, nz = dims[0], dims[1], dims[2]
-    seen = np.zeros((nx * ny * nz + 7) // 8, dtype=np.uint8)
+    seen = np.zeros((dims[0] * dims[1] * dims[2] + 7) // 8, dtype=np.uint8)
     count = 0
     for i in range(points.shape[0]):
-        x = min(max(int(math.floor((points[i, 0] - origin[0]) / h)), 0), nx - 1)
-        y = min(max(int(math.floor((points[i, 1] - origin[1]) / h)), 0), ny - 1)
-        z = min(max(int(math.floor((points[i, 2] - origin[2]) / h)), 0), nz - 1)
-        key = (x * ny + y) * nz + z
+        key = _cell_key(points[i, 0], points[i, 1], points[i, 2], origin, h, dims)
         byte, bit = key >> 3, np.uint8(1 << (key & 7))
         if seen[byte] & bit == 0:
             seen[byte] |= bit
@@ -44,85 +53,87 @@ def occupied_cells(points: np.ndarray, origin: np.ndarray, h: float, dims: np.nd
 
 
 @nb.njit(**_JIT)
-def run_starts(cells: np.ndarray) -> np.ndarray:
-    """Starts of the runs of equal rows in (N, 3) sorted cells, with N appended."""
-    n = cells.shape[0]
-    starts = np.empty(n + 1, dtype=np.int64)
-    m = 0
-    for i in range(n):
-        if i == 0 or cells[i, 0] != cells[i - 1, 0] or cells[i, 1] != cells[i - 1, 1] or cells[i, 2] != cells[i - 1, 2]:
-            starts[m] = i
-            m += 1
-    starts[m] = n
-    return starts[: m + 1].copy()
+def sort_by_cell(points: np.ndarray, origin: np.ndarray, h: float, dims: np.ndarray):
+    """Counting sort of the points by cell key. Returns (order, cell_start, xs, ys, zs).
 
-
-@nb.njit(**_JIT)
-def sort_by_cell(cells: np.ndarray, dims: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Counting sort of the points by cell key (x * ny + y) * nz + z.
-
-    Returns the order (sorted position -> input index) and cell_start (n_cells + 1 entries): the
-    points of cell c are sorted positions cell_start[c] to cell_start[c + 1].
+    order: sorted position -> input index; the points of cell c are sorted positions
+    cell_start[c] to cell_start[c + 1]; xs, ys, zs: the coordinates in sorted order.
     """
-    n = cells.shape[0]
-    ny, nz = dims[1], dims[2]
-    cell_start = np.zeros(dims[0] * ny * nz + 1, dtype=np.int32)
+    n = points.shape[0]
+    keys = np.empty(n, dtype=np.int64)
+    cell_start = np.zeros(dims[0] * dims[1] * dims[2] + 1, dtype=np.int32)
     for i in range(n):
-        cell_start[(cells[i, 0] * ny + cells[i, 1]) * nz + cells[i, 2] + 1] += 1
+        keys[i] = _cell_key(points[i, 0], points[i, 1], points[i, 2], origin, h, dims)
+        cell_start[keys[i] + 1] += 1
     for c in range(cell_start.shape[0] - 1):
         cell_start[c + 1] += cell_start[c]
     fill = cell_start[:-1].copy()
     order = np.empty(n, dtype=np.int32)
+    xs = np.empty(n, dtype=np.float32)
+    ys = np.empty(n, dtype=np.float32)
+    zs = np.empty(n, dtype=np.float32)
     for i in range(n):
-        key = (cells[i, 0] * ny + cells[i, 1]) * nz + cells[i, 2]
-        order[fill[key]] = i
-        fill[key] += 1
-    return order, cell_start
+        at = fill[keys[i]]
+        fill[keys[i]] += 1
+        order[at] = i
+        xs[at], ys[at], zs[at] = points[i, 0], points[i, 1], points[i, 2]
+    return order, cell_start, xs, ys, zs
 
 
 @nb.njit(**_JIT)
 def _new_buffers(cap):
-    """Candidate buffers: x, y, z, sorted index; squared distances; the nearest (d2, position); keys."""
+    """Candidate buffers: x, y, z, sorted index, squared distance; the nearest (d2, buffer position);
+    sort keys for the tie fallback."""
+    f32, i32 = np.float32, np.int32
     return (
-        np.empty(cap, dtype=np.float32),
-        np.empty(cap, dtype=np.float32),
-        np.empty(cap, dtype=np.float32),
-        np.empty(cap, dtype=np.int32),
-        np.empty(cap, dtype=np.float32),
-        np.empty(cap, dtype=np.float32),
-        np.empty(cap, dtype=np.int32),
-        np.empty(cap, dtype=np.uint64),
-    )
+        np.empty(cap, f32), np.empty(cap, f32), np.empty(cap, f32), np.empty(cap, i32), np.empty(cap, f32),
+        np.empty(cap, f32), np.empty(cap, i32), np.empty(cap, np.uint64),
+    )  # fmt: skip
 
 
 @nb.njit(**_JIT)
-def _fill(lo_x, lo_y, lo_z, hi_x, hi_y, hi_z, radius, xs, ys, zs, cell_start, dims, origin, h, buffers):
+def _cell_span(lo, hi, origin, h, n_cells):
+    """First and last cell along an axis meeting [lo, hi], border cells reaching to infinity."""
+    first = min(max(int(math.floor((lo - origin) / h)), 0), n_cells - 1)
+    last = min(max(int(math.floor((hi - origin) / h)), 0), n_cells - 1)
+    return first, last
+
+
+@nb.njit(**_JIT)
+def _gap(cell, n_cells, lo, hi, origin, h):
+    """Distance along an axis between [lo, hi] and a cell, border cells reaching to infinity."""
+    below = origin + cell * h - hi if cell > 0 else -np.inf
+    above = lo - (origin + (cell + 1) * h) if cell < n_cells - 1 else -np.inf
+    return max(below, above, 0.0)
+
+
+@nb.njit(**_JIT)
+def _fill(lo_x, lo_y, lo_z, hi_x, hi_y, hi_z, radius, xs, ys, zs, iota, grid, buffers):
     """Buffer the points within distance radius of the box [lo, hi]; returns (count, buffers).
 
     They lie in the cells within radius of the box; per (x, y) column those form one run of the
     sorted arrays, whose points are then filtered (whole cells would add a cell's width all round).
-    Buffers that could overflow are replaced by larger ones first.
+    Points beyond the grid were clamped into its border cells, so border cells count as reaching
+    to infinity. Buffers that could overflow are replaced by larger ones first.
     """
+    cell_start, dims, origin, h = grid
     nx, ny, nz = dims[0], dims[1], dims[2]
     ox, oy, oz = origin[0], origin[1], origin[2]
     r = radius * (1.0 + 1e-6)  # margin for rounding (cell bounds, float32 distances)
-    r2 = r * r
-    x0, x1 = max(int(math.floor((lo_x - r - ox) / h)), 0), min(int(math.floor((hi_x + r - ox) / h)), nx - 1)
-    y0, y1 = max(int(math.floor((lo_y - r - oy) / h)), 0), min(int(math.floor((hi_y + r - oy) / h)), ny - 1)
+    r2 = np.float32(r * r)
+    x0, x1 = _cell_span(lo_x - r, hi_x + r, ox, h, nx)
+    y0, y1 = _cell_span(lo_y - r, hi_y + r, oy, h, ny)
     bx, by, bz, bid = buffers[0], buffers[1], buffers[2], buffers[3]
     count = 0
     for x in range(x0, x1 + 1):
-        gx = max(ox + x * h - hi_x, lo_x - (ox + (x + 1) * h), 0.0)
+        gx = _gap(x, nx, lo_x, hi_x, ox, h)
         for y in range(y0, y1 + 1):
-            gy = max(oy + y * h - hi_y, lo_y - (oy + (y + 1) * h), 0.0)
-            left = r2 - gx * gx - gy * gy
+            gy = _gap(y, ny, lo_y, hi_y, oy, h)
+            left = r * r - gx * gx - gy * gy
             if left < 0.0:
                 continue
             dz = math.sqrt(left)
-            z0 = max(int(math.floor((lo_z - dz - oz) / h)), 0)
-            z1 = min(int(math.floor((hi_z + dz - oz) / h)), nz - 1)
-            if z0 > z1:
-                continue
+            z0, z1 = _cell_span(lo_z - dz, hi_z + dz, oz, h, nz)
             base = (x * ny + y) * nz
             start, end = cell_start[base + z0], cell_start[base + z1 + 1]
             m = end - start
@@ -132,13 +143,16 @@ def _fill(lo_x, lo_y, lo_z, hi_x, hi_y, hi_z, radius, xs, ys, zs, cell_start, di
                     grown[0][j], grown[1][j], grown[2][j], grown[3][j] = bx[j], by[j], bz[j], bid[j]
                 buffers = grown
                 bx, by, bz, bid = buffers[0], buffers[1], buffers[2], buffers[3]
-            for j in range(start, end):  # keep the points within r of the box (branch-free compaction)
-                px, py, pz = xs[j], ys[j], zs[j]
-                ex = max(lo_x - px, px - hi_x, 0.0)
-                ey = max(lo_y - py, py - hi_y, 0.0)
-                ez = max(lo_z - pz, pz - hi_z, 0.0)
-                bx[count], by[count], bz[count], bid[count] = px, py, pz, j
-                count += 1 if ex * ex + ey * ey + ez * ez <= r2 else 0
+            gap2 = buffers[4]  # free until the search: squared distances to the box
+            for j in range(m):
+                ex = max(lo_x - xs[start + j], xs[start + j] - hi_x, 0.0)
+                ey = max(lo_y - ys[start + j], ys[start + j] - hi_y, 0.0)
+                ez = max(lo_z - zs[start + j], zs[start + j] - hi_z, 0.0)
+                gap2[j] = ex * ex + ey * ey + ez * ez
+            compact(gap2, m, r2, xs, start, bx, count)
+            compact(gap2, m, r2, ys, start, by, count)
+            compact(gap2, m, r2, zs, start, bz, count)
+            count += compact(gap2, m, r2, iota, start, bid, count)
     return count, buffers
 
 
@@ -176,7 +190,7 @@ def _count_within(values, n, limit):
 
 
 @nb.njit(**_JIT)
-def _knn_in_buffer(bx, by, bz, n, qx, qy, qz, k, radius2, d2, near_d2, near_pos, keys):
+def _knn_in_buffer(bx, by, bz, n, qx, qy, qz, k, radius2, d2, near_d2, near_pos, keys, iota):
     """The k nearest of the n buffered points to q, if all of them lie within radius2 (squared).
 
     Leaves their buffer positions in near_pos[:k] and returns the squared k-th distance, or -1 when
@@ -196,11 +210,8 @@ def _knn_in_buffer(bx, by, bz, n, qx, qy, qz, k, radius2, d2, near_d2, near_pos,
         limit = np.float32(0.0)
         for j in range(n):
             limit = max(limit, d2[j])
-    m = 0
-    for j in range(n):  # branch-free compaction of the points within the radius
-        near_pos[m] = j
-        near_d2[m] = d2[j]
-        m += 1 if d2[j] <= limit else 0
+    m = compact(d2, n, limit, iota, 0, near_pos, 0)  # the points within the radius
+    compact(d2, n, limit, d2, 0, near_d2, 0)
     if m < k:
         return -1.0
     lo, f_lo = np.float32(-1.0), -(k + 0.5)  # f = count under the threshold - (k + 0.5)
@@ -225,14 +236,12 @@ def _knn_in_buffer(bx, by, bz, n, qx, qy, qz, k, radius2, d2, near_d2, near_pos,
                 f_lo *= 0.5
             retained = 1
         t = np.float32((lo * f_hi - hi * f_lo) / (f_hi - f_lo))
-    kept = 0
-    for j in range(m):
-        near_pos[kept] = near_pos[j]
-        near_d2[kept] = near_d2[j]
-        kept += 1 if near_d2[j] <= hi else 0
+    compact(near_d2, m, hi, near_pos, 0, near_pos, 0)  # in place: each chunk is read before written
+    kept = compact(near_d2, m, hi, near_d2, 0, near_d2, 0)
     if kept > k:  # tie fallback: order by (distance, position) and keep the first k
         for j in range(kept):
-            keys[j] = (np.uint64(near_d2[j:j + 1].view(np.uint32)[0]) << np.uint64(32)) | np.uint64(near_pos[j])
+            distance_bits = np.uint64(near_d2[j : j + 1].view(np.uint32)[0])
+            keys[j] = (distance_bits << np.uint64(32)) | np.uint64(near_pos[j])
         _select_smallest(keys, kept, k)
         for j in range(k):
             near_pos[j] = np.int32(keys[j] & np.uint64(0xFFFFFFFF))
@@ -253,7 +262,8 @@ def _smallest_eigenpair(a00, a01, a02, a11, a12, a22):
     scale = max(abs(a00), abs(a01), abs(a02), abs(a11), abs(a12), abs(a22))
     if scale <= 1e-300:
         return 0.0, 0.0, 0.0, 1.0
-    a00, a01, a02, a11, a12, a22 = a00 / scale, a01 / scale, a02 / scale, a11 / scale, a12 / scale, a22 / scale
+    inv = 1.0 / scale
+    a00, a01, a02, a11, a12, a22 = a00 * inv, a01 * inv, a02 * inv, a11 * inv, a12 * inv, a22 * inv
     c2 = a00 + a11 + a22
     c1 = a00 * a11 - a01 * a01 + a00 * a22 - a02 * a02 + a11 * a22 - a12 * a12
     c0 = a00 * a11 * a22 + 2.0 * a01 * a02 * a12 - a00 * a12 * a12 - a11 * a02 * a02 - a22 * a01 * a01
@@ -285,9 +295,13 @@ def _smallest_eigenpair(a00, a01, a02, a11, a12, a22):
     return lam * scale, nx * inv, ny * inv, nz * inv
 
 
-@nb.njit(fastmath=True, **_JIT)  # reassociating the sums lets them vectorise (deterministic still)
+@nb.njit(fastmath=True, **_JIT)  # reassociated sums: no serial add chains; still deterministic
 def _normal_from_neighbours(bx, by, bz, positions, k, qx, qy, qz):
-    """Normal and curvature of the k buffered points at positions[:k], shifted by q for precision."""
+    """Normal and curvature of the k buffered points at positions[:k] from their 1/k covariance.
+
+    Offsets from the query keep the one-pass covariance precise (PCL likewise shifts by the first
+    neighbour, the query itself).
+    """
     s_x = s_y = s_z = s_xx = s_xy = s_xz = s_yy = s_yz = s_zz = 0.0
     for j in range(k):
         p = positions[j]
@@ -314,30 +328,42 @@ def _normal_from_neighbours(bx, by, bz, positions, k, qx, qy, qz):
 
 
 @nb.njit(**_JIT)
-def _knn_blocks(b_first, b_last, xs, ys, zs, cell_start, dims, origin, h, k, block_start, viewpoint,
-                out_nbr, out_normal, out_curv):
-    """k-NN and normals of the queries of blocks [b_first, b_last); returns the number of redos."""
+def _bounds(xs, ys, zs, first, last):
+    """Bounding box (lo x y z, hi x y z) of the points first..last-1."""
+    lo_x = hi_x = xs[first]
+    lo_y = hi_y = ys[first]
+    lo_z = hi_z = zs[first]
+    for q in range(first + 1, last):
+        lo_x, hi_x = min(lo_x, xs[q]), max(hi_x, xs[q])
+        lo_y, hi_y = min(lo_y, ys[q]), max(hi_y, ys[q])
+        lo_z, hi_z = min(lo_z, zs[q]), max(hi_z, zs[q])
+    return lo_x, lo_y, lo_z, hi_x, hi_y, hi_z
+
+
+@nb.njit(**_JIT, inline="always")
+def _search(bufs, n, qx, qy, qz, k, radius2, iota):
+    """_knn_in_buffer on a buffers tuple (inlined: a call taking the tuple would pay refcounts)."""
+    x, y, z, _, d2, near_d2, near_pos, keys = bufs
+    return _knn_in_buffer(x, y, z, n, qx, qy, qz, k, radius2, d2, near_d2, near_pos, keys, iota)
+
+
+@nb.njit(**_JIT)
+def _knn_blocks(blocks, xs, ys, zs, iota, grid, k, block_start, viewpoint, out_nbr, out_normal, out_curv):
+    """k-NN and normals of the queries of blocks [blocks[0], blocks[1]); returns the number of redos."""
+    cell_start, dims, origin, h = grid
     shared = _new_buffers(4096)  # the block's candidates: within `radius` of its points' bounding box
     extra = _new_buffers(4096)  # a wider region around one query whose k-th neighbour lies beyond
     radius = 3.0 * h
     redone = 0
-    for b in range(b_first, b_last):
+    for b in range(blocks[0], blocks[1]):
         first, last = block_start[b], block_start[b + 1]
-        lo_x = hi_x = xs[first]
-        lo_y = hi_y = ys[first]
-        lo_z = hi_z = zs[first]
-        for q in range(first + 1, last):
-            lo_x, hi_x = min(lo_x, xs[q]), max(hi_x, xs[q])
-            lo_y, hi_y = min(lo_y, ys[q]), max(hi_y, ys[q])
-            lo_z, hi_z = min(lo_z, zs[q]), max(hi_z, zs[q])
-        count, shared = _fill(lo_x, lo_y, lo_z, hi_x, hi_y, hi_z, radius, xs, ys, zs, cell_start, dims, origin, h,
-                              shared)
+        lo_x, lo_y, lo_z, hi_x, hi_y, hi_z = _bounds(xs, ys, zs, first, last)
+        count, shared = _fill(lo_x, lo_y, lo_z, hi_x, hi_y, hi_z, radius, xs, ys, zs, iota, grid, shared)
         widest2 = 0.0
         for q in range(first, last):
             qx, qy, qz = xs[q], ys[q], zs[q]
             bufs, n_cand, reach = shared, count, radius
-            kth = _knn_in_buffer(bufs[0], bufs[1], bufs[2], n_cand, qx, qy, qz, k, reach * reach, bufs[4],
-                                 bufs[5], bufs[6], bufs[7])
+            kth = _search(bufs, n_cand, qx, qy, qz, k, reach * reach, iota)
             while kth < 0.0:
                 # Some of the k nearest may lie beyond `reach`: search the region around q alone, 30%
                 # wider first, then out to the k-th distance among the candidates at hand (>= the
@@ -346,26 +372,21 @@ def _knn_blocks(b_first, b_last, xs, ys, zs, cell_start, dims, origin, h, k, blo
                 if reach == radius:
                     reach = 1.3 * radius
                 elif n_cand >= k:
-                    bound2 = _knn_in_buffer(bufs[0], bufs[1], bufs[2], n_cand, qx, qy, qz, k, np.inf, bufs[4],
-                                            bufs[5], bufs[6], bufs[7])
-                    reach = max(1.3 * reach, math.sqrt(bound2))
+                    reach = max(1.3 * reach, math.sqrt(_search(bufs, n_cand, qx, qy, qz, k, np.inf, iota)))
                 else:
                     reach = 2.0 * reach
-                n_cand, extra = _fill(qx, qy, qz, qx, qy, qz, reach, xs, ys, zs, cell_start, dims, origin, h, extra)
+                n_cand, extra = _fill(qx, qy, qz, qx, qy, qz, reach, xs, ys, zs, iota, grid, extra)
                 bufs = extra
-                kth = _knn_in_buffer(bufs[0], bufs[1], bufs[2], n_cand, qx, qy, qz, k, reach * reach, bufs[4],
-                                     bufs[5], bufs[6], bufs[7])
+                kth = _search(bufs, n_cand, qx, qy, qz, k, reach * reach, iota)
             widest2 = max(widest2, kth)
             ids, near = bufs[3], bufs[6]
             for j in range(k):
                 out_nbr[q, j] = ids[near[j]]
-            nx_, ny_, nz_, curv = _normal_from_neighbours(bufs[0], bufs[1], bufs[2], near, k, qx, qy, qz)
-            if (viewpoint[0] - qx) * nx_ + (viewpoint[1] - qy) * ny_ + (viewpoint[2] - qz) * nz_ < 0.0:
-                nx_, ny_, nz_ = -nx_, -ny_, -nz_
-            out_normal[q, 0] = nx_
-            out_normal[q, 1] = ny_
-            out_normal[q, 2] = nz_
-            out_curv[q] = curv
+            nx, ny, nz, curvature = _normal_from_neighbours(bufs[0], bufs[1], bufs[2], near, k, qx, qy, qz)
+            if (viewpoint[0] - qx) * nx + (viewpoint[1] - qy) * ny + (viewpoint[2] - qz) * nz < 0.0:
+                nx, ny, nz = -nx, -ny, -nz
+            out_normal[q, 0], out_normal[q, 1], out_normal[q, 2] = nx, ny, nz
+            out_curv[q] = curvature
         # The next cell is usually adjacent with a similar density: aim a little beyond this one's
         # widest k-th distance (a miss costs a redo, an overshoot costs candidates).
         radius = max(math.sqrt(widest2) * RADIUS_MARGIN, 0.5 * h)
@@ -373,85 +394,24 @@ def _knn_blocks(b_first, b_last, xs, ys, zs, cell_start, dims, origin, h, k, blo
 
 
 @nb.njit(parallel=True, **_JIT)
-def knn_normals(xs, ys, zs, cell_start, dims, origin, h, k, block_start, viewpoint, out_nbr, out_normal, out_curv):
+def knn_normals(xs, ys, zs, grid, k, block_start, viewpoint, out_nbr, out_normal, out_curv):
     """Exact k nearest neighbours (the point itself included) of every sorted point, and its normal.
 
-    xs, ys, zs: float32 coordinates of the points sorted by cell (cell_start, dims, origin, h: the
-    grid); block_start: starts of the runs of equal cells (+ N at the end). The queries of a cell
-    share the candidates within a radius of their bounding box, the radius predicted from the
-    previous cell; a query with fewer than k candidates within that radius of itself is redone
-    on a region wide enough to guarantee exactness. Normals point towards viewpoint (PCL's
+    xs, ys, zs: float32 coordinates of the points sorted by cell; grid: (cell_start, dims, origin,
+    h); block_start: starts of the occupied cells (+ N at the end). The queries of a cell share the
+    candidates within a radius of their bounding box, the radius predicted from the previous cell;
+    a query with fewer than k candidates within that radius of itself is redone on a region wide
+    enough to guarantee exactness. Normals point towards viewpoint (PCL's
     flipNormalTowardsViewpoint). Returns the number of redone queries.
     """
     n_blocks = block_start.shape[0] - 1
+    iota = np.arange(max(xs.shape[0], 4096), dtype=np.int32)  # positions, as a source for compact
     chunk = 256  # blocks per task: small enough to balance two threads over uneven density
     n_chunks = (n_blocks + chunk - 1) // chunk
     redone = np.zeros(n_chunks, dtype=np.int64)
-    for ci in nb.prange(n_chunks):
-        redone[ci] = _knn_blocks(ci * chunk, min((ci + 1) * chunk, n_blocks), xs, ys, zs, cell_start, dims, origin,
-                                 h, k, block_start, viewpoint, out_nbr, out_normal, out_curv)
+    for c in nb.prange(n_chunks):
+        blocks = (c * chunk, min((c + 1) * chunk, n_blocks))
+        redone[c] = _knn_blocks(
+            blocks, xs, ys, zs, iota, grid, k, block_start, viewpoint, out_nbr, out_normal, out_curv
+        )
     return redone.sum()
-
-
-@nb.njit(parallel=True, **_JIT)
-def keep_smooth_neighbours(nbr, normals, cos_threshold):
-    """Move, in each row of nbr, the neighbours that pass PCL's angle test to the front.
-
-    The test |n_p . n_q| >= cos_threshold (float32, as PCL) is the same for every visit of the edge
-    p -> q, so it is done once here, in parallel, leaving region growing only the label checks
-    (with 0.05 rad on the redkitchen cloud about 8 of 100 neighbours pass). Returns their counts.
-    """
-    n, k = nbr.shape
-    n_smooth = np.empty(n, dtype=np.int32)
-    for p in nb.prange(n):
-        px, py, pz = normals[p, 0], normals[p, 1], normals[p, 2]
-        m = 0
-        for j in range(k):  # branch-free compaction in place (m <= j)
-            q = nbr[p, j]
-            dot = abs(px * normals[q, 0] + py * normals[q, 1] + pz * normals[q, 2])
-            nbr[p, m] = q
-            m += 1 if dot >= cos_threshold else 0
-        n_smooth[p] = m
-    return n_smooth
-
-
-@nb.njit(**_JIT)
-def grow_regions(nbr, n_smooth, curvature, seed_order, curvature_threshold):
-    """PCL's smooth-mode region growing. Returns raw labels (creation order) and segment sizes.
-
-    Seeds are visited in seed_order; a region grows breadth-first from its seed over the edges
-    p -> q that passed the angle test (nbr[p, :n_smooth[p]]); an unlabelled q joins and is expanded
-    further only when its curvature is <= curvature_threshold (PCL: "is a seed"). The region of a
-    seed is the set reachable from it through unlabelled points, so the visiting order within a
-    region does not change the result.
-    """
-    n = nbr.shape[0]
-    labels = np.full(n, -1, dtype=np.int32)
-    sizes = np.empty(n, dtype=np.int64)
-    queue = np.empty(n, dtype=np.int32)  # every point is queued at most once over all regions
-    n_segments = 0
-    tail = 0
-    for s in range(seed_order.shape[0]):
-        seed = seed_order[s]
-        if labels[seed] != -1:
-            continue
-        labels[seed] = n_segments
-        head = tail
-        queue[tail] = seed
-        tail += 1
-        size = 1
-        while head < tail:
-            p = queue[head]
-            head += 1
-            for j in range(n_smooth[p]):
-                q = nbr[p, j]
-                if labels[q] != -1:
-                    continue
-                labels[q] = n_segments
-                size += 1
-                if curvature[q] <= curvature_threshold:
-                    queue[tail] = q
-                    tail += 1
-        sizes[n_segments] = size
-        n_segments += 1
-    return labels, sizes[:n_segments].copy()
