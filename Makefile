@@ -32,6 +32,15 @@ proto: ## regenerate the checked-in gRPC stubs from proto/ovsg/v1
 	$(PY) -m grpc_tools.protoc -Iproto --python_out=services --grpc_python_out=services \
 	  --pyi_out=services proto/ovsg/v1/*.proto
 
+bench-deps: ## apt packages the benchmarks need (PCL 1.13 for bench/segmentation.py)
+	@pkg-config --exists pcl_segmentation-1.13 2>/dev/null || \
+	  (apt-get update -qq && apt-get install -y -qq libpcl-dev pkg-config g++)
+
+bench: venv bench-deps ## run every benchmark (prints numbers and ratios; see bench/*.py)
+	OMP_NUM_THREADS=1 $(PY) bench/segmentation.py
+	OMP_NUM_THREADS=1 $(PY) bench/crops.py
+	$(PY) bench/encoder.py
+
 lint: ## ruff
 	$(VENV)/bin/ruff check services tests clients bench
 
@@ -41,4 +50,4 @@ test: venv redis ## set up and run the whole test suite
 demo: venv ## start the embedded server, upload a synthetic scene, ask "where is a place to sit"
 	OMP_NUM_THREADS=1 $(PY) scripts/demo.py
 
-.PHONY: help system-deps venv redis proto lint test demo
+.PHONY: help system-deps venv redis proto bench-deps bench lint test demo
