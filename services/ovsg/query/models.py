@@ -49,3 +49,23 @@ class LabelAssignment(BaseModel):
 class UploadAccepted(BaseModel):
     id: str
     status: SceneStatus
+
+
+class PromptListIn(BaseModel):
+    name: str = Field(description="Referred to as '@name'; lower-case letters, digits, '_', '-', '.'.")
+    labels: list[str] = Field(
+        min_length=1,
+        max_length=MAX_LABELS,
+        description="The labels; an entry '@other' is expanded (once, now) to that list's labels.",
+    )
+
+
+class PromptList(BaseModel):
+    name: str
+    builtin: bool
+    labels: list[str]
+
+
+class PromptListNames(BaseModel):
+    builtin: list[str]
+    registered: list[str]

@@ -5,35 +5,14 @@ live in the store, so every query and selection process of a deployment sees the
 from __future__ import annotations
 
 from fastapi import APIRouter, Response
-from pydantic import BaseModel, Field
 
 from ...common import keys
 from ...common.errors import Conflict, InvalidInput, NotFound
 from ...common.prompts import named_prompt_list, prompt_list_names, resolve_prompts
 from ..deps import Context
-from ..models import MAX_LABELS, MAX_TEXT_CHARS
+from ..models import MAX_LABELS, MAX_TEXT_CHARS, PromptList, PromptListIn, PromptListNames
 
 router = APIRouter(prefix="/v1/prompt-lists", tags=["prompt lists"])
-
-
-class PromptListIn(BaseModel):
-    name: str = Field(description="Referred to as '@name'; lower-case letters, digits, '_', '-', '.'.")
-    labels: list[str] = Field(
-        min_length=1,
-        max_length=MAX_LABELS,
-        description="The labels; an entry '@other' is expanded (once, now) to that list's labels.",
-    )
-
-
-class PromptList(BaseModel):
-    name: str
-    builtin: bool
-    labels: list[str]
-
-
-class PromptListNames(BaseModel):
-    builtin: list[str]
-    registered: list[str]
 
 
 @router.post("", status_code=201, response_model=PromptList)
