@@ -28,5 +28,5 @@ def test_info_prints_the_model_and_exits() -> None:
 
 def test_bad_model_name_exits_with_a_message() -> None:
     result = run_encoder("--info", "--model", "no-such-model")
-    assert result.returncode == 1
+    assert result.returncode == 2
     assert "ARCH:TAG" in result.stderr and "Traceback" not in result.stderr

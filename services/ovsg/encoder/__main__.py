@@ -1,5 +1,7 @@
 """``python -m ovsg.encoder`` = ``ovsg encoder``."""
 
-from .cli import main
+import sys
 
-raise SystemExit(main())
+from ..cli import main
+
+raise SystemExit(main(["encoder", *sys.argv[1:]]))

@@ -7,7 +7,6 @@ import logging
 import sys
 from dataclasses import asdict
 
-from ..common.errors import OvsgError
 from ..common.settings import get_settings
 
 DEFAULT_PORT = 50051
@@ -71,24 +70,21 @@ def run(args: argparse.Namespace) -> int:
     from .server import serve
     from .service import EncoderService
 
-    try:
-        if args.fetch_weights:
-            print(fetch_weights(args.model))
-            return 0
-        service = EncoderService(
-            args.model,
-            device=args.device,
-            max_batch=args.max_batch,
-            max_wait_ms=args.max_wait_ms,
-            max_queue=args.max_queue,
-            precision=args.precision,
-            num_threads=args.threads,
-            text_cache_size=args.text_cache_size,
-            redis_url=args.redis_url,
-        )
-    except OvsgError as e:
-        print(f"error: {e.message}", file=sys.stderr)
-        return 1
+    # A model that cannot load raises ModelUnavailable; ovsg.cli.main prints its message.
+    if args.fetch_weights:
+        print(fetch_weights(args.model))
+        return 0
+    service = EncoderService(
+        args.model,
+        device=args.device,
+        max_batch=args.max_batch,
+        max_wait_ms=args.max_wait_ms,
+        max_queue=args.max_queue,
+        precision=args.precision,
+        num_threads=args.threads,
+        text_cache_size=args.text_cache_size,
+        redis_url=args.redis_url,
+    )
     if args.info:
         for key, value in asdict(service.info()).items():
             print(f"{key}: {value}")
@@ -111,10 +107,3 @@ def _start_metrics(port: int | None) -> int | None:
 
     server, _thread = start_http_server(port)
     return int(server.server_port)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Stand-alone entry point: ``python -m ovsg.encoder ...``."""
-    parser = argparse.ArgumentParser(prog="ovsg encoder", description=__doc__)
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
