@@ -9,7 +9,7 @@ import redis
 from ovsg.common import artifacts, keys
 from ovsg.common.errors import InvalidInput, NotFound
 from ovsg.common.schemas import ObjectNode, SceneRecord, SceneStatus, Stage
-from ovsg.common.store import LocalStore, RedisStore, Store, open_store
+from ovsg.common.store import LocalStore, RedisStore, Store
 
 
 @pytest.fixture(params=["local", "redis"])
@@ -112,8 +112,3 @@ def test_ply_roundtrip() -> None:
     np.testing.assert_array_equal(x2, xyz)
     np.testing.assert_array_equal(c2, rgb)
     np.testing.assert_array_equal(s2, seg)
-
-
-def test_open_store_picks_the_backend(tmp_path, redis_url: str) -> None:
-    assert isinstance(open_store(redis_url), RedisStore)
-    assert isinstance(open_store(str(tmp_path)), LocalStore)

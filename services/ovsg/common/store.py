@@ -271,14 +271,3 @@ class LocalStore(Store):
             return True
         except FileNotFoundError:
             return False
-
-
-def open_store(url_or_path: str) -> Store:
-    """``redis://...`` gives a RedisStore, anything else is a directory for a LocalStore."""
-    if url_or_path.startswith(("redis://", "rediss://", "unix://")):
-        return RedisStore(url_or_path)
-    return LocalStore(url_or_path)
-
-
-def dumps_json(obj: Any) -> bytes:
-    return json.dumps(obj, separators=(",", ":")).encode()

@@ -46,7 +46,6 @@ class IngestionWorker:
         self.heartbeat_s = heartbeat_s
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self.last_loop = time.monotonic()
 
     # -- lifecycle ------------------------------------------------------------------------------
     def start(self) -> None:
@@ -65,7 +64,6 @@ class IngestionWorker:
     def run_forever(self) -> None:
         log.info("ingestion worker %s waiting for jobs", self.consumer)
         while not self._stop.is_set():
-            self.last_loop = time.monotonic()
             try:
                 delivery = self.jobs.claim(self.consumer, block_ms=500)
             except Exception:  # the bus is down: wait and try again, do not die
