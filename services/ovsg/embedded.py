@@ -53,7 +53,7 @@ def build_embedded(data_dir: Path, model: str, device: str = "auto") -> Embedded
         encoder,
         selection,
         data_dir / "scratch",
-        settings.max_upload_mb * settings.max_unpack_ratio << 20,
+        settings.max_unpacked_bytes,
     )
     worker = IngestionWorker(store, jobs, pipeline, consumer="embedded")
     _requeue_unfinished(store, jobs, data_dir)

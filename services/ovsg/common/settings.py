@@ -31,6 +31,11 @@ class Settings(BaseSettings):
     log_level: str = Field("INFO")
 
     @property
+    def max_unpacked_bytes(self) -> int:
+        """What an uploaded archive may unpack to."""
+        return self.max_upload_mb * self.max_unpack_ratio << 20
+
+    @property
     def api_key_set(self) -> frozenset[str]:
         return frozenset(k.strip() for k in self.api_keys.split(",") if k.strip())
 

@@ -161,7 +161,7 @@ def _run(args: argparse.Namespace) -> int:
         prompts = PromptEmbeddings(labels, embed(labels), embed(entropy), encoder.info().logit_scale)
         root = args.dataset
         if root.is_file():
-            limit = settings.max_upload_mb * settings.max_unpack_ratio << 20
+            limit = settings.max_unpacked_bytes
             root = extract_archive(root, Path(tmp) / "unpacked", limit)
         dataset = open_dataset(root, args.format)
         objects = build_objects(dataset, params, args.segments, gt)

@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
         encoder,
         selection,
         data_dir / "scratch",
-        settings.max_upload_mb * settings.max_unpack_ratio << 20,
+        settings.max_unpacked_bytes,
     )
     worker = IngestionWorker(store, jobs, pipeline, consumer=args.consumer)
     if args.http_port:
