@@ -38,9 +38,13 @@ def test_killing_a_replica_mid_scene_loses_and_duplicates_nothing(tmp_path) -> N
                 break
             assert time.monotonic() < deadline
             time.sleep(0.05)
+        # Kill the replica that has served the most of this scene so far, read from the replicas'
+        # own counters: which one round robin picked first is up to the channel.
         at_kill = cluster.images_encoded()
-        assert at_kill[0] > before[0], "the replica to kill had not taken part in this scene yet"
-        cluster.encoders[0].kill()
+        served = [now - then for now, then in zip(at_kill, before, strict=True)]
+        victim = int(np.argmax(served))
+        assert served[victim] > 0, f"no replica has encoded a crop of this scene yet: {served}"
+        cluster.encoders[victim].kill()
         faulty = cluster.client.wait(faulty_id, timeout=600)
         assert faulty["status"] == "ready", faulty
 
