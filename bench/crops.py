@@ -2,7 +2,7 @@
 
 The boxes are the pipeline's own: frames 0-499 every 10th fused at 3 cm, region growing, view
 association with the paper's crop scale 1.5. Prints crops/s of ovsg's bulk path
-(ovsg.ingestion.crops.crop_and_resize, one call per frame) and of the naive peer (PIL crop +
+(ovsg.core.crops.crop_and_resize, one call per frame) and of the naive peer (PIL crop +
 resize per view), both at 224 px, and the ratio. Target: >= 2,000 crops/s on 2 cores.
 
     python bench/crops.py [--size 224] [--repeats 3]
@@ -20,11 +20,11 @@ import numpy as np
 import torch
 from PIL import Image
 
-from ovsg.ingestion.crops import crop_and_resize
-from ovsg.ingestion.datasets import open_dataset
-from ovsg.ingestion.mapping import fuse_frames
-from ovsg.ingestion.segmentation import segment_points
-from ovsg.ingestion.views import ViewParams, associate_views
+from ovsg.core.crops import crop_and_resize
+from ovsg.core.datasets import open_dataset
+from ovsg.core.fusion import fuse_frames
+from ovsg.core.segmentation import segment_points
+from ovsg.core.views import ViewParams, associate_views
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "7scenes-redkitchen"
 
@@ -49,7 +49,9 @@ def main() -> int:
     by_frame = [(frames[p].color, table.bbox[table.frame_pos == p]) for p in np.unique(table.frame_pos)]
     n = len(table)
     sides = np.maximum(table.bbox[:, 2] - table.bbox[:, 0], table.bbox[:, 3] - table.bbox[:, 1])
-    print(f"views={n} frames={len(by_frame)} box side median={np.median(sides):.0f}px max={sides.max():.0f}px")
+    print(
+        f"views={n} frames={len(by_frame)} box side median={np.median(sides):.0f}px max={sides.max():.0f}px"
+    )
 
     def bulk() -> None:
         for image, boxes in by_frame:

@@ -6,11 +6,10 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import __version__, client_cli, embedded, healthcheck
+from . import __version__, client_cli, embedded, healthcheck, segment_cli
 from .encoder import cli as encoder_cli
 from .evaluation import cli as evaluation_cli
 from .ingestion import cli as ingestion_cli
-from .ingestion import segment_cli
 from .query import cli as query_cli
 from .selection import cli as selection_cli
 

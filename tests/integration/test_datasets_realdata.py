@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ovsg.ingestion.datasets import SevenScenesDataset, detect_format, open_dataset
+from ovsg.core.datasets import SevenScenesDataset, detect_format, open_dataset
 
 DATA = Path(__file__).parents[2] / ".." / "shared" / "data" / "7scenes-redkitchen"
 

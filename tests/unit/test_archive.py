@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from ovsg.common.errors import InvalidInput, TooLarge
-from ovsg.ingestion.archive import _copy_bounded, extract_archive
+from ovsg.core.archive import _copy_bounded, extract_archive
 
 LIMIT = 10 * 2**20
 SCENE = {

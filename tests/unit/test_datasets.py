@@ -12,7 +12,7 @@ import pytest
 from PIL import Image
 
 from ovsg.common.errors import InvalidInput
-from ovsg.ingestion.datasets import (
+from ovsg.core.datasets import (
     LAYOUTS,
     ReplicaDataset,
     ScanNetDataset,
@@ -21,8 +21,8 @@ from ovsg.ingestion.datasets import (
     TumDataset,
     open_dataset,
 )
-from ovsg.ingestion.datasets.replica import REPLICA_DEFAULT_CAMERA
-from ovsg.ingestion.datasets.tum import FREIBURG_CAMERAS, associate
+from ovsg.core.datasets.replica import REPLICA_DEFAULT_CAMERA
+from ovsg.core.datasets.tum import FREIBURG_CAMERAS, associate
 
 W, H = 32, 24
 K = np.array([[20.0, 0.0, 15.5], [0.0, 21.0, 11.5], [0.0, 0.0, 1.0]])

@@ -14,12 +14,12 @@ import numpy as np
 import pytest
 
 from ovsg.common.interfaces import ViewRef
+from ovsg.core.strategies import STRATEGIES
 from ovsg.evaluation import cli as evaluation_cli
 from ovsg.evaluation.replica_gt import GroundTruth
 from ovsg.evaluation.study import STRATEGY_TITLES, PromptEmbeddings, classification_study, object_gt_classes
 from ovsg.evaluation.study_cli import format_table
 from ovsg.evaluation.views import gt_segments
-from ovsg.selection.strategies import STRATEGIES
 
 LABELS = ["red", "green", "blue"]
 PROMPTS = PromptEmbeddings(LABELS, np.eye(3), np.eye(3), logit_scale=10.0)

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ovsg.ingestion.crops import crop_and_resize, integer_boxes
-from ovsg.ingestion.datasets.base import Frame
-from ovsg.ingestion.mapping import backproject, fuse_frames
-from ovsg.ingestion.views import ViewParams, associate_views, scale_box
+from ovsg.core.crops import crop_and_resize, integer_boxes
+from ovsg.core.datasets.base import Frame
+from ovsg.core.fusion import backproject, fuse_frames
+from ovsg.core.views import ViewParams, associate_views, scale_box
 
 W, H = 64, 48
 K = np.array([[50.0, 0, 32], [0, 50.0, 24], [0, 0, 1]])

@@ -1,4 +1,4 @@
-"""Normals, curvature and PCL-style region growing (services/ovsg/ingestion/segmentation.py)."""
+"""Normals, curvature and PCL-style region growing (services/ovsg/core/segmentation.py)."""
 
 from __future__ import annotations
 
@@ -10,9 +10,9 @@ import open3d as o3d
 import pytest
 from scipy.spatial import cKDTree
 
+from ovsg import segment_cli
 from ovsg.common.errors import InvalidInput
-from ovsg.ingestion import segment_cli
-from ovsg.ingestion.segmentation import segment_points
+from ovsg.core.segmentation import segment_points
 
 RNG = np.random.default_rng(7)
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from ovsg.selection.entropy import cosine, view_stats
+from ovsg.core.entropy import cosine, view_stats
 
 EYE3 = np.eye(3, dtype=np.float32)
 

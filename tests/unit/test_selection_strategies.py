@@ -7,7 +7,7 @@ import pytest
 
 from ovsg.common.errors import InvalidInput
 from ovsg.common.interfaces import ViewRef
-from ovsg.selection.strategies import STRATEGIES, SceneAccumulator, ViewBatch, check_strategy
+from ovsg.core.strategies import STRATEGIES, SceneAccumulator, ViewBatch, check_strategy
 
 E = np.eye(4)
 
@@ -186,7 +186,7 @@ def test_scene_params_accept_exactly_the_implemented_strategies() -> None:
     import pydantic
 
     from ovsg.common.schemas import SceneParams, SelectionStrategy
-    from ovsg.selection.strategies import STRATEGIES
+    from ovsg.core.strategies import STRATEGIES
 
     assert set(get_args(SelectionStrategy)) == set(STRATEGIES)
     with pytest.raises(pydantic.ValidationError):

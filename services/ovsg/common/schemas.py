@@ -24,7 +24,7 @@ class Stage(str, enum.Enum):
     finalizing = "finalizing"
 
 
-# The paper's per-object feature strategies (implemented in ovsg.selection.strategies).
+# The paper's per-object feature strategies (implemented in ovsg.core.strategies).
 SelectionStrategy = Literal[
     "min_entropy", "max_score", "mean", "entropy_weighted_mean", "score_weighted_mean", "mode"
 ]

@@ -5,12 +5,12 @@ multi-view fusion or selection strategy classify objects.
   1/N Σ_i 1/V_i Σ_j c_ij, with c_ij = 1 when view j of object i alone predicts its class.
 * Study 2, upper bound: an object is correct if any of its views predicts its class.
 * Studies 2 and 3, strategies: each object's feature is fused or selected from its views by
-  ``ovsg.selection.strategies`` (the code selection runs) and labelled as selection labels it;
+  ``ovsg.core.strategies`` (the code selection runs) and labelled as selection labels it;
   the accuracy is the fraction of objects whose label is their class.
 
 A view or object predicts the label prompt with the highest cosine (ties: the earlier label);
 labels and ground-truth classes are compared by name (``protocols.normalise_label``). Entropy
-and peak score of a view are those selection computes (``ovsg.selection.entropy``).
+and peak score of a view are those selection computes (``ovsg.core.entropy``).
 """
 
 from __future__ import annotations
@@ -23,8 +23,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..common.interfaces import ViewRef
-from ..selection.entropy import cosine, l2_normalise, view_stats
-from ..selection.strategies import SceneAccumulator, ViewBatch
+from ..core.entropy import cosine, l2_normalise, view_stats
+from ..core.strategies import SceneAccumulator, ViewBatch
 from .protocols import normalise_label
 from .replica_gt import GroundTruth
 

@@ -132,10 +132,10 @@ def _run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from ..common.prompts import prompt_text
+    from ..core.archive import extract_archive
+    from ..core.datasets import open_dataset
+    from ..core.entropy import l2_normalise
     from ..encoder.service import EncoderService
-    from ..ingestion.archive import extract_archive
-    from ..ingestion.datasets import open_dataset
-    from ..selection.entropy import l2_normalise
     from .replica_gt import load_replica_gt
     from .study import PromptEmbeddings, classification_study, object_gt_classes
     from .views import build_objects, encode_views

@@ -1,7 +1,7 @@
 """Every view of every object of a dataset, encoded, for the studies (``study.py``).
 
-The ingestion stages are the pipeline's own functions (``ovsg.ingestion``: fusion, region growing,
-view association, crops) called one by one; the difference from ``ScenePipeline`` is that every
+The stages are the pipeline's own (``ovsg.core.stages``: frames, fusion, segmentation, view
+association, crops, all from the same ``SceneParams``); the difference from ``ScenePipeline`` is that every
 per-view feature is kept instead of being reduced by selection. That is O(views x dim) memory: for
 evaluation only. Objects are either the region-growing segments (what the service builds) or the
 ground-truth objects (the paper's studies: each fused point takes the object of its nearest
@@ -16,14 +16,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..common.errors import InvalidInput
 from ..common.interfaces import EncoderAPI, ViewRef
 from ..common.schemas import SceneParams
-from ..ingestion.datasets import RGBDDataset
-from ..ingestion.mapping import FusedCloud, fuse_frames
-from ..ingestion.pipeline import crop_batches
-from ..ingestion.segmentation import segment_points
-from ..ingestion.views import ViewParams, associate_views
+from ..core import stages
+from ..core.datasets import RGBDDataset
+from ..core.fusion import FusedCloud
 from .replica_gt import GroundTruth
 
 ENCODE_BATCH = 64  # crops per encoder call
@@ -34,7 +31,7 @@ class SceneObjects:
     """The fused cloud of a dataset and its objects (segment id per point, -1 = none)."""
 
     dataset: RGBDDataset
-    positions: list[int]  # dataset indices of the fused frames (every stride-th)
+    plan: stages.FramePlan  # the fused frames
     cloud: FusedCloud
     segment: np.ndarray  # (N,) int32
     stats: dict[str, float | int]  # counts and seconds per stage
@@ -60,23 +57,14 @@ def gt_segments(points: np.ndarray, gt: GroundTruth) -> np.ndarray:
 def build_objects(
     dataset: RGBDDataset, params: SceneParams, segmentation: str, gt: GroundTruth | None = None
 ) -> SceneObjects:
-    """Fuse every ``params.stride``-th frame and split the cloud into objects: ``segmentation`` is
+    """Fuse the frames ``params`` select and split the cloud into objects: ``segmentation`` is
     "region-growing" (the service's segments) or "gt" (the objects of ``gt``)."""
     if segmentation not in ("region-growing", "gt"):
         raise ValueError(f"unknown segmentation {segmentation!r}")
-    positions = list(range(0, len(dataset), params.stride))
+    plan = stages.select_frames(dataset, params)
     t = time.perf_counter()
-    cloud = fuse_frames(
-        (dataset.load(i) for i in positions),
-        voxel_size=params.voxel_size,
-        depth_trunc=params.depth_trunc,
-        n_frames=len(positions),
-    )
-    if len(cloud.points) < params.knn + 1:
-        raise InvalidInput(
-            f"the frames fuse to only {len(cloud.points)} points; check the depth scale and poses"
-        )
-    stats: dict[str, float | int] = {"n_frames": len(positions), "n_points": len(cloud.points)}
+    cloud = stages.fuse(dataset, plan, params)
+    stats: dict[str, float | int] = {"n_frames": len(plan.positions), "n_points": len(cloud.points)}
     stats["seconds_mapping"] = round(time.perf_counter() - t, 3)
     t = time.perf_counter()
     if segmentation == "gt":
@@ -84,16 +72,10 @@ def build_objects(
             raise ValueError("ground-truth segmentation needs the ground truth")
         segment = gt_segments(cloud.points, gt)
     else:
-        segment = segment_points(
-            cloud.points,
-            knn=params.knn,
-            smoothness_rad=params.smoothness_rad,
-            curvature_threshold=params.curvature,
-            min_size=params.min_segment_points,
-        ).labels
+        segment = stages.segment(cloud, params).labels
     stats["n_segments"] = int(segment.max()) + 1 if (segment >= 0).any() else 0
     stats["seconds_segmenting"] = round(time.perf_counter() - t, 3)
-    return SceneObjects(dataset, positions, cloud, segment, stats)
+    return SceneObjects(dataset, plan, cloud, segment, stats)
 
 
 def encode_views(
@@ -104,17 +86,13 @@ def encode_views(
 ) -> EncodedViews:
     """Every view that passes the pipeline's visibility test (``params``, ``crop_scale`` overriding
     ``params.crop_scale``), cropped, resized to the model input and encoded."""
-    view_params = ViewParams(
-        crop_scale=params.crop_scale if crop_scale is None else crop_scale,
-        min_visible_pixels=params.min_visible_pixels,
-        max_views=params.max_views,
-    )
-    frames = ((p, objects.dataset.load(i)) for p, i in enumerate(objects.positions))
-    table = associate_views(objects.cloud, objects.segment, frames, view_params)
+    if crop_scale is not None:
+        params = params.model_copy(update={"crop_scale": crop_scale})
+    table = stages.find_views(objects.dataset, objects.plan, objects.cloud, objects.segment, params)
     size = encoder.info().input_size
     views: list[ViewRef] = []
     chunks: list[np.ndarray] = []
-    for crops, batch_views in crop_batches(objects.dataset, objects.positions, table, size, ENCODE_BATCH):
+    for crops, batch_views in stages.crop_batches(objects.dataset, objects.plan, table, size, ENCODE_BATCH):
         views.extend(batch_views)
         chunks.append(encoder.encode_images(crops))
     dim = encoder.info().dim

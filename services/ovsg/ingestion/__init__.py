@@ -1,1 +1,2 @@
-"""Ingestion worker: archive intake, RGB-D decoding, mapping, segmentation, views and crops."""
+"""Ingestion worker: takes upload jobs, runs the core stages for a scene, hands crops to the
+encoder and features to selection."""

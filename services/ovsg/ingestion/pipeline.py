@@ -11,7 +11,6 @@ import shutil
 import tempfile
 import threading
 import time
-from collections.abc import Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,18 +18,18 @@ from pathlib import Path
 import numpy as np
 
 from ..common import artifacts
-from ..common.errors import InvalidInput
-from ..common.interfaces import EncoderAPI, ObjectGeometry, SelectedView, SelectionAPI, ViewRef
+from ..common.interfaces import EncoderAPI, SelectedView, SelectionAPI, ViewRef
 from ..common.prompts import default_entropy_prompts, default_label_prompts
 from ..common.schemas import SceneParams, Stage
 from ..common.store import Store
-from .archive import extract_archive
-from .crops import crop_and_resize, thumbnail_jpeg
-from .datasets import open_dataset
-from .datasets.base import Frame, RGBDDataset
-from .mapping import FusedCloud, fuse_frames
-from .segmentation import Segmentation, segment_points
-from .views import ViewParams, ViewTable, associate_views
+from ..core import stages
+from ..core.archive import extract_archive
+from ..core.crops import thumbnail_jpeg
+from ..core.datasets import open_dataset
+from ..core.datasets.base import Frame, RGBDDataset
+from ..core.fusion import FusedCloud
+from ..core.segmentation import Segmentation
+from ..core.stages import FramePlan
 
 log = logging.getLogger(__name__)
 
@@ -72,57 +71,6 @@ class Progress:
 class PipelineConfig:
     encode_batch: int = 32  # crops per encoder request
     max_in_flight: int = 4  # concurrent encoder requests (spread over replicas)
-    provenance_block: float = 0.1
-
-
-def object_geometry(points: np.ndarray, labels: np.ndarray, n_segments: int) -> list[ObjectGeometry]:
-    order = np.argsort(labels, kind="stable")
-    sorted_labels = labels[order]
-    starts = np.searchsorted(sorted_labels, np.arange(n_segments))
-    ends = np.searchsorted(sorted_labels, np.arange(n_segments), side="right")
-    out = []
-    for s in range(n_segments):
-        pts = points[order[starts[s] : ends[s]]]
-        out.append(
-            ObjectGeometry(
-                object_id=s,
-                n_points=len(pts),
-                centroid=tuple(float(v) for v in pts.mean(axis=0)),
-                aabb_min=tuple(float(v) for v in pts.min(axis=0)),
-                aabb_max=tuple(float(v) for v in pts.max(axis=0)),
-            )
-        )
-    return out
-
-
-def crop_batches(
-    dataset: RGBDDataset, positions: list[int], table: ViewTable, size: int, batch: int
-) -> Iterator[tuple[np.ndarray, list[ViewRef]]]:
-    """Crops of every view in ``table``, resized to ``size``, in batches of ``batch`` with their
-    ViewRefs. Views are grouped by frame so that each frame is decoded once."""
-    buf_crops: list[np.ndarray] = []
-    buf_views: list[ViewRef] = []
-    order = np.argsort(table.frame_pos, kind="stable")
-    frame_pos = table.frame_pos[order]
-    for p in np.unique(frame_pos):
-        rows = order[frame_pos == p]
-        frame = dataset.load(positions[p])
-        crops = crop_and_resize(frame.color, table.bbox[rows], size)
-        for k, r in enumerate(rows):
-            buf_crops.append(crops[k])
-            buf_views.append(
-                ViewRef(
-                    object_id=int(table.segment[r]),
-                    frame=int(frame.index),  # == cloud.frame_ids[p]
-                    bbox=tuple(float(v) for v in table.bbox[r]),
-                    visible_pixels=int(table.visible[r]),
-                )
-            )
-            if len(buf_views) == batch:
-                yield np.stack(buf_crops), buf_views
-                buf_crops, buf_views = [], []
-    if buf_views:
-        yield np.stack(buf_crops), buf_views
 
 
 class ScenePipeline:
@@ -153,35 +101,20 @@ class ScenePipeline:
             progress.enter(Stage.loading)
             root = extract_archive(Path(upload_path), work / "unpacked", self.max_unpacked_bytes)
             dataset = open_dataset(root, fmt)
-            positions = list(range(0, len(dataset), params.stride))
-            stats.update(format=dataset.format, n_frames_total=len(dataset), n_frames=len(positions))
+            plan = stages.select_frames(dataset, params)
+            stats.update(
+                format=dataset.format, n_frames_total=plan.n_frames_total, n_frames=len(plan.positions)
+            )
             stats["seconds_loading"] = round(time.perf_counter() - t, 3)
 
             t = time.perf_counter()
             progress.enter(Stage.mapping)
-            cloud = fuse_frames(
-                (dataset.load(i) for i in positions),
-                voxel_size=params.voxel_size,
-                depth_trunc=params.depth_trunc,
-                n_frames=len(positions),
-                provenance_block=self.config.provenance_block,
-                progress=progress.update,
-            )
-            if len(cloud.points) < params.knn + 1:
-                raise InvalidInput(
-                    f"the frames fuse to only {len(cloud.points)} points; check the depth scale and poses"
-                )
+            cloud = stages.fuse(dataset, plan, params, progress=progress.update)
             stats.update(n_points=len(cloud.points), seconds_mapping=round(time.perf_counter() - t, 3))
 
             t = time.perf_counter()
             progress.enter(Stage.segmenting)
-            seg = segment_points(
-                cloud.points,
-                knn=params.knn,
-                smoothness_rad=params.smoothness_rad,
-                curvature_threshold=params.curvature,
-                min_size=params.min_segment_points,
-            )
+            seg = stages.segment(cloud, params)
             stats.update(
                 n_segments=seg.n_segments,
                 n_unassigned=seg.n_unassigned,
@@ -190,14 +123,14 @@ class ScenePipeline:
 
             t = time.perf_counter()
             progress.enter(Stage.encoding)
-            n_views = self._encode(scene_id, dataset, positions, cloud, seg, params, progress)
+            n_views = self._encode(scene_id, dataset, plan, cloud, seg, params, progress)
             stats.update(n_views=n_views, seconds_encoding=round(time.perf_counter() - t, 3))
 
             t = time.perf_counter()
             progress.enter(Stage.finalizing)
-            geometry = object_geometry(cloud.points, seg.labels, seg.n_segments)
+            geometry = stages.object_geometry(cloud.points, seg.labels, seg.n_segments)
             selected = self.selection.finalize_scene(scene_id, geometry)
-            thumbs = self._thumbnails(dataset, positions, cloud, selected)
+            thumbs = self._thumbnails(dataset, plan, cloud, selected)
             thumbs[artifacts.POINTCLOUD] = artifacts.encode_ply(cloud.points, cloud.colors, seg.labels)
             self.store.put_artifacts(scene_id, thumbs)
             stats.update(
@@ -223,7 +156,7 @@ class ScenePipeline:
         self,
         scene_id: str,
         dataset: RGBDDataset,
-        positions: list[int],
+        plan: FramePlan,
         cloud: FusedCloud,
         seg: Segmentation,
         params: SceneParams,
@@ -236,19 +169,9 @@ class ScenePipeline:
             params.label_prompts or default_label_prompts(info.name),
             params.selection,
         )
-        view_params = ViewParams(
-            crop_scale=params.crop_scale,
-            adaptive_crop=params.adaptive_crop,
-            min_visible_pixels=params.min_visible_pixels,
-            max_views=params.max_views,
-        )
         # Pass 1 (depth only matters): which segments each frame sees, and the crop boxes.
-        table = associate_views(
-            cloud,
-            seg.labels,
-            ((p, dataset.load(i)) for p, i in enumerate(positions)),
-            view_params,
-            progress=lambda f: progress.update(0.3 * f),
+        table = stages.find_views(
+            dataset, plan, cloud, seg.labels, params, progress=lambda f: progress.update(0.3 * f)
         )
         if len(table) == 0:
             return 0
@@ -267,8 +190,8 @@ class ScenePipeline:
 
         with ThreadPoolExecutor(max_workers=self.config.max_in_flight) as pool:
             pending: list[Future] = []
-            for crops, views in crop_batches(
-                dataset, positions, table, info.input_size, self.config.encode_batch
+            for crops, views in stages.crop_batches(
+                dataset, plan, table, info.input_size, self.config.encode_batch
             ):
                 pending.append(pool.submit(submit_batch, crops, views))
                 if len(pending) >= 2 * self.config.max_in_flight:
@@ -278,14 +201,14 @@ class ScenePipeline:
         return len(table)
 
     def _thumbnails(
-        self, dataset: RGBDDataset, positions: list[int], cloud: FusedCloud, selected: list[SelectedView]
+        self, dataset: RGBDDataset, plan: FramePlan, cloud: FusedCloud, selected: list[SelectedView]
     ) -> dict[str, bytes]:
         by_frame: dict[int, list[SelectedView]] = {}
         for s in selected:
             if s.view is not None:
                 by_frame.setdefault(s.view.frame, []).append(s)
         # ViewRef.frame is the frame's own index; map it back to its position in the dataset.
-        dataset_position = {index: positions[p] for p, index in enumerate(cloud.frame_ids)}
+        dataset_position = {index: plan.positions[p] for p, index in enumerate(cloud.frame_ids)}
         out: dict[str, bytes] = {}
         for frame_index, items in by_frame.items():
             frame: Frame = dataset.load(dataset_position[frame_index])

@@ -25,8 +25,8 @@ from ..common.prompts import (
 )
 from ..common.schemas import BestView, ObjectNode
 from ..common.store import Store
-from .entropy import cosine, l2_normalise, view_stats
-from .strategies import DEFAULT_STRATEGY, ObjectSelection, SceneAccumulator, ViewBatch
+from ..core.entropy import cosine, l2_normalise, view_stats
+from ..core.strategies import DEFAULT_STRATEGY, ObjectSelection, SceneAccumulator, ViewBatch
 
 TEXT_CACHE_LISTS = 64  # prompt lists whose embeddings are kept (lists can come from users)
 # A scene that gets no call for this long was abandoned (its ingestion worker died): its state is

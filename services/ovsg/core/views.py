@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .datasets.base import Frame
-from .mapping import FusedCloud
+from .fusion import FusedCloud
 
 
 @dataclass

@@ -1,0 +1,147 @@
+"""The scene's stages, from ``SceneParams`` to the fuse / segment / view calls.
+
+Written once and called by both the ingestion pipeline and ``ovsg study`` so that the two cannot
+drift: every per-scene parameter is read here, nowhere else.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..common.errors import InvalidInput
+from ..common.interfaces import ObjectGeometry, ViewRef
+from ..common.schemas import SceneParams
+from .crops import crop_and_resize
+from .datasets.base import RGBDDataset
+from .fusion import FusedCloud, fuse_frames
+from .segmentation import Segmentation, segment_points
+from .views import ViewParams, ViewTable, associate_views
+
+ProgressFn = Callable[[float], None]
+
+# Provenance is kept per block of this many metres (docs/architecture.md, "Provenance").
+PROVENANCE_BLOCK_M = 0.1
+
+
+@dataclass
+class FramePlan:
+    """Which frames of a dataset the scene uses."""
+
+    positions: list[int]  # dataset indices, in order; "frame position" p refers to positions[p]
+    n_frames_total: int
+
+
+def select_frames(dataset: RGBDDataset, params: SceneParams) -> FramePlan:
+    """Every ``params.stride``-th frame."""
+    return FramePlan(list(range(0, len(dataset), params.stride)), len(dataset))
+
+
+def fuse(
+    dataset: RGBDDataset, plan: FramePlan, params: SceneParams, progress: ProgressFn | None = None
+) -> FusedCloud:
+    """The selected frames fused into one voxel cloud with provenance."""
+    cloud = fuse_frames(
+        (dataset.load(i) for i in plan.positions),
+        voxel_size=params.voxel_size,
+        depth_trunc=params.depth_trunc,
+        n_frames=len(plan.positions),
+        provenance_block=PROVENANCE_BLOCK_M,
+        progress=progress,
+    )
+    if len(cloud.points) < params.knn + 1:
+        raise InvalidInput(
+            f"the frames fuse to only {len(cloud.points)} points; check the depth scale and poses"
+        )
+    return cloud
+
+
+def segment(cloud: FusedCloud, params: SceneParams) -> Segmentation:
+    """The cloud split into segments (object nodes)."""
+    return segment_points(
+        cloud.points,
+        knn=params.knn,
+        smoothness_rad=params.smoothness_rad,
+        curvature_threshold=params.curvature,
+        min_size=params.min_segment_points,
+    )
+
+
+def view_params(params: SceneParams) -> ViewParams:
+    return ViewParams(
+        crop_scale=params.crop_scale,
+        adaptive_crop=params.adaptive_crop,
+        min_visible_pixels=params.min_visible_pixels,
+        max_views=params.max_views,
+    )
+
+
+def find_views(
+    dataset: RGBDDataset,
+    plan: FramePlan,
+    cloud: FusedCloud,
+    labels: np.ndarray,
+    params: SceneParams,
+    progress: ProgressFn | None = None,
+) -> ViewTable:
+    """Every view of every segment that passes the visibility test, with its crop box."""
+    frames = ((p, dataset.load(i)) for p, i in enumerate(plan.positions))
+    return associate_views(cloud, labels, frames, view_params(params), progress=progress)
+
+
+def crop_batches(
+    dataset: RGBDDataset, plan: FramePlan, table: ViewTable, size: int, batch: int
+) -> Iterator[tuple[np.ndarray, list[ViewRef]]]:
+    """Crops of every view in ``table``, resized to ``size``, in batches of ``batch`` with their
+    ViewRefs. Views are grouped by frame so that each frame is decoded once."""
+    buf_crops: list[np.ndarray] = []
+    buf_views: list[ViewRef] = []
+    order = np.argsort(table.frame_pos, kind="stable")
+    frame_pos = table.frame_pos[order]
+    for p in np.unique(frame_pos):
+        rows = order[frame_pos == p]
+        frame = dataset.load(plan.positions[p])
+        crops = crop_and_resize(frame.color, table.bbox[rows], size)
+        for k, r in enumerate(rows):
+            buf_crops.append(crops[k])
+            x0, y0, x1, y1 = (float(v) for v in table.bbox[r])
+            buf_views.append(
+                ViewRef(
+                    object_id=int(table.segment[r]),
+                    frame=int(frame.index),  # == cloud.frame_ids[p]
+                    bbox=(x0, y0, x1, y1),
+                    visible_pixels=int(table.visible[r]),
+                )
+            )
+            if len(buf_views) == batch:
+                yield np.stack(buf_crops), buf_views
+                buf_crops, buf_views = [], []
+    if buf_views:
+        yield np.stack(buf_crops), buf_views
+
+
+def object_geometry(points: np.ndarray, labels: np.ndarray, n_segments: int) -> list[ObjectGeometry]:
+    """Size, centroid and axis-aligned box of every segment 0..n_segments-1."""
+    order = np.argsort(labels, kind="stable")
+    sorted_labels = labels[order]
+    starts = np.searchsorted(sorted_labels, np.arange(n_segments))
+    ends = np.searchsorted(sorted_labels, np.arange(n_segments), side="right")
+    out = []
+    for s in range(n_segments):
+        pts = points[order[starts[s] : ends[s]]].astype(np.float64)
+        out.append(
+            ObjectGeometry(
+                object_id=s,
+                n_points=len(pts),
+                centroid=_xyz(pts.mean(axis=0)),
+                aabb_min=_xyz(pts.min(axis=0)),
+                aabb_max=_xyz(pts.max(axis=0)),
+            )
+        )
+    return out
+
+
+def _xyz(v: np.ndarray) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
