@@ -10,11 +10,12 @@ import json
 
 import numpy as np
 
-from .schemas import ObjectNode
+from .schemas import ObjectNode, SceneGraphEdges
 
 OBJECTS = "objects.json"  # list of ObjectNode, row i of FEATURES belongs to objects[i]
 FEATURES = "features.npy"  # float32 (n_objects, dim), L2-normalised
 POINTCLOUD = "pointcloud.ply"  # binary PLY: x y z red green blue segment
+GRAPH = "graph.json"  # SceneGraphEdges: relations between objects (ovsg.core.relations)
 
 
 def thumbnail(object_id: int) -> str:
@@ -37,6 +38,14 @@ def encode_objects(objects: list[ObjectNode]) -> bytes:
 
 def decode_objects(data: bytes) -> list[ObjectNode]:
     return [ObjectNode.model_validate(o) for o in json.loads(data)]
+
+
+def encode_graph(graph: SceneGraphEdges) -> bytes:
+    return graph.model_dump_json().encode()
+
+
+def decode_graph(data: bytes) -> SceneGraphEdges:
+    return SceneGraphEdges.model_validate_json(data)
 
 
 _PLY_DTYPE = np.dtype(

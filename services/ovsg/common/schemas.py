@@ -96,6 +96,27 @@ class ObjectNode(BaseModel):
     n_views: int = 0
 
 
+Relation = Literal["on", "under", "inside", "next_to", "near"]
+
+
+class GraphEdge(BaseModel):
+    source: int = Field(description="Object id.")
+    target: int = Field(description="Object id.")
+    relation: Relation = Field(description="source <relation> target; next_to and near are symmetric.")
+    distance: float = Field(description="Smallest gap between the two objects' points, metres.")
+
+
+class SceneGraphEdges(BaseModel):
+    """The edges of a scene (artifact ``graph.json``), computed at finalize from the objects' points."""
+
+    up: list[float] = Field(description="The world's up axis the relations were computed in.")
+    up_source: Literal["planes", "poses"] = Field(
+        description="'planes': the cameras' up refined by horizontal planes; 'poses': the cameras' up only."
+    )
+    params: dict[str, float] = Field(description="Thresholds of ovsg.core.relations.RelationParams.")
+    edges: list[GraphEdge]
+
+
 class IngestJob(BaseModel):
     """What the query API puts on the job bus for one upload."""
 

@@ -13,10 +13,11 @@ import numpy as np
 
 from ..common.errors import InvalidInput
 from ..common.interfaces import ObjectGeometry, ViewRef
-from ..common.schemas import SceneParams
+from ..common.schemas import GraphEdge, SceneGraphEdges, SceneParams
 from .crops import crop_and_resize
 from .datasets.base import RGBDDataset
 from .fusion import FusedCloud, fuse_frames
+from .relations import RelationParams, camera_up, estimate_up, params_dict, scene_relations
 from .segmentation import Segmentation, segment_points
 from .views import ViewParams, ViewTable, associate_views
 
@@ -141,6 +142,25 @@ def object_geometry(points: np.ndarray, labels: np.ndarray, n_segments: int) -> 
             )
         )
     return out
+
+
+def scene_graph(
+    dataset: RGBDDataset, plan: FramePlan, points: np.ndarray, labels: np.ndarray
+) -> SceneGraphEdges:
+    """Relations between the segments, in the up frame of the cameras refined by horizontal planes."""
+    hint = camera_up(np.stack([dataset.pose(i) for i in plan.positions]))
+    axis = estimate_up(points, labels, hint)
+    relation_params = RelationParams()
+    edges = scene_relations(points, labels, np.array(axis.up), relation_params)
+    return SceneGraphEdges(
+        up=list(axis.up),
+        up_source=axis.source,  # type: ignore[arg-type]
+        params=params_dict(relation_params),
+        edges=[
+            GraphEdge(source=e.source, target=e.target, relation=e.relation, distance=e.distance)
+            for e in edges
+        ],  # type: ignore[arg-type]
+    )
 
 
 def _xyz(v: np.ndarray) -> tuple[float, float, float]:

@@ -132,9 +132,12 @@ class ScenePipeline:
             selected = self.selection.finalize_scene(scene_id, geometry)
             thumbs = self._thumbnails(dataset, plan, cloud, selected)
             thumbs[artifacts.POINTCLOUD] = artifacts.encode_ply(cloud.points, cloud.colors, seg.labels)
+            graph = stages.scene_graph(dataset, plan, cloud.points, seg.labels)
+            thumbs[artifacts.GRAPH] = artifacts.encode_graph(graph)
             self.store.put_artifacts(scene_id, thumbs)
             stats.update(
                 n_objects=len(geometry),
+                n_edges=len(graph.edges),
                 n_objects_with_view=sum(1 for s in selected if s.view is not None),
                 seconds_finalizing=round(time.perf_counter() - t, 3),
                 model=self.encoder.info().name,

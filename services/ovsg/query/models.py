@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel, Field, field_validator
 
-from ..common.schemas import ObjectNode, SceneStatus
+from ..common.schemas import GraphEdge, ObjectNode, Relation, SceneStatus
 
 DEFAULT_TOP_K = 5
 MAX_TOP_K = 1000
@@ -18,9 +18,19 @@ def _non_blank(text: str) -> str:
     return text
 
 
+class RelationFilter(BaseModel):
+    type: Relation = Field(description="on, under, inside, next_to or near.")
+    text: str = Field(max_length=MAX_TEXT_CHARS, description="What the anchor object is, e.g. 'table'.")
+
+    _text_not_blank = field_validator("text")(_non_blank)
+
+
 class QueryRequest(BaseModel):
     text: str = Field(max_length=MAX_TEXT_CHARS, description="What to look for, e.g. 'a place to sit'.")
     top_k: int = Field(DEFAULT_TOP_K, ge=1, le=MAX_TOP_K, description="How many objects to return.")
+    relation: RelationFilter | None = Field(
+        None, description="Only objects in this relation to one of the best matches of relation.text."
+    )
 
     _text_not_blank = field_validator("text")(_non_blank)
 
@@ -29,8 +39,13 @@ class ScoredObject(ObjectNode):
     score: float = Field(description="Cosine similarity of the object's feature and the text embedding.")
 
 
+class RelatedObject(ScoredObject):
+    relation: Relation
+    anchor: ScoredObject = Field(description="The object this one stands in the relation to, with its score.")
+
+
 class QueryResponse(BaseModel):
-    results: list[ScoredObject]
+    results: list[RelatedObject | ScoredObject]
 
 
 class LabelRequest(BaseModel):
@@ -69,3 +84,10 @@ class PromptList(BaseModel):
 class PromptListNames(BaseModel):
     builtin: list[str]
     registered: list[str]
+
+
+class GraphResponse(BaseModel):
+    nodes: list[ObjectNode]
+    edges: list[GraphEdge]
+    up: list[float] = Field(description="The world's up axis the relations were computed in.")
+    up_source: str = Field(description="'planes' (cameras' up refined by horizontal planes) or 'poses'.")

@@ -24,7 +24,7 @@ _sym_db = _symbol_database.Default()
 
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x13ovsg/v1/query.proto\x12\x07ovsg.v1\">\n\rSearchRequest\x12\x10\n\x08scene_id\x18\x01 \x01(\t\x12\x0c\n\x04text\x18\x02 \x01(\t\x12\r\n\x05top_k\x18\x03 \x01(\r\"\x84\x01\n\tSearchHit\x12\x11\n\tobject_id\x18\x01 \x01(\r\x12\r\n\x05score\x18\x02 \x01(\x02\x12\r\n\x05label\x18\x03 \x01(\t\x12\x10\n\x08n_points\x18\x04 \x01(\r\x12\x10\n\x08\x63\x65ntroid\x18\x05 \x03(\x02\x12\x10\n\x08\x61\x61\x62\x62_min\x18\x06 \x03(\x02\x12\x10\n\x08\x61\x61\x62\x62_max\x18\x07 \x03(\x02\"2\n\x0bSearchReply\x12#\n\x07results\x18\x01 \x03(\x0b\x32\x12.ovsg.v1.SearchHit2?\n\x05Query\x12\x36\n\x06Search\x12\x16.ovsg.v1.SearchRequest\x1a\x14.ovsg.v1.SearchReplyb\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x13ovsg/v1/query.proto\x12\x07ovsg.v1\">\n\rSearchRequest\x12\x10\n\x08scene_id\x18\x01 \x01(\t\x12\x0c\n\x04text\x18\x02 \x01(\t\x12\r\n\x05top_k\x18\x03 \x01(\r\"\x84\x01\n\tSearchHit\x12\x11\n\tobject_id\x18\x01 \x01(\r\x12\r\n\x05score\x18\x02 \x01(\x02\x12\r\n\x05label\x18\x03 \x01(\t\x12\x10\n\x08n_points\x18\x04 \x01(\r\x12\x10\n\x08\x63\x65ntroid\x18\x05 \x03(\x02\x12\x10\n\x08\x61\x61\x62\x62_min\x18\x06 \x03(\x02\x12\x10\n\x08\x61\x61\x62\x62_max\x18\x07 \x03(\x02\"2\n\x0bSearchReply\x12#\n\x07results\x18\x01 \x03(\x0b\x32\x12.ovsg.v1.SearchHit\" \n\x0cGraphRequest\x12\x10\n\x08scene_id\x18\x01 \x01(\t\"\x8a\x01\n\tGraphNode\x12\x11\n\tobject_id\x18\x01 \x01(\r\x12\r\n\x05label\x18\x02 \x01(\t\x12\x13\n\x0blabel_score\x18\x03 \x01(\x02\x12\x10\n\x08n_points\x18\x04 \x01(\r\x12\x10\n\x08\x63\x65ntroid\x18\x05 \x03(\x02\x12\x10\n\x08\x61\x61\x62\x62_min\x18\x06 \x03(\x02\x12\x10\n\x08\x61\x61\x62\x62_max\x18\x07 \x03(\x02\"O\n\tGraphEdge\x12\x0e\n\x06source\x18\x01 \x01(\r\x12\x0e\n\x06target\x18\x02 \x01(\r\x12\x10\n\x08relation\x18\x03 \x01(\t\x12\x10\n\x08\x64istance\x18\x04 \x01(\x02\"q\n\nGraphReply\x12!\n\x05nodes\x18\x01 \x03(\x0b\x32\x12.ovsg.v1.GraphNode\x12!\n\x05\x65\x64ges\x18\x02 \x03(\x0b\x32\x12.ovsg.v1.GraphEdge\x12\n\n\x02up\x18\x03 \x03(\x02\x12\x11\n\tup_source\x18\x04 \x01(\t2t\n\x05Query\x12\x36\n\x06Search\x12\x16.ovsg.v1.SearchRequest\x1a\x14.ovsg.v1.SearchReply\x12\x33\n\x05Graph\x12\x15.ovsg.v1.GraphRequest\x1a\x13.ovsg.v1.GraphReplyb\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -37,6 +37,14 @@ if not _descriptor._USE_C_DESCRIPTORS:
   _globals['_SEARCHHIT']._serialized_end=229
   _globals['_SEARCHREPLY']._serialized_start=231
   _globals['_SEARCHREPLY']._serialized_end=281
-  _globals['_QUERY']._serialized_start=283
-  _globals['_QUERY']._serialized_end=346
+  _globals['_GRAPHREQUEST']._serialized_start=283
+  _globals['_GRAPHREQUEST']._serialized_end=315
+  _globals['_GRAPHNODE']._serialized_start=318
+  _globals['_GRAPHNODE']._serialized_end=456
+  _globals['_GRAPHEDGE']._serialized_start=458
+  _globals['_GRAPHEDGE']._serialized_end=537
+  _globals['_GRAPHREPLY']._serialized_start=539
+  _globals['_GRAPHREPLY']._serialized_end=652
+  _globals['_QUERY']._serialized_start=654
+  _globals['_QUERY']._serialized_end=770
 # @@protoc_insertion_point(module_scope)

@@ -112,6 +112,10 @@ class RGBDDataset(abc.ABC):
     def __len__(self) -> int:
         return len(self._frames)
 
+    def pose(self, i: int) -> np.ndarray:
+        """world_T_camera of the i-th frame, without decoding its images."""
+        return self._frames[i].world_T_camera
+
     def load(self, i: int) -> Frame:
         """Decode the i-th frame (0-based position in this dataset)."""
         if not 0 <= i < len(self._frames):
