@@ -68,6 +68,8 @@ ROOM = {
     "crate": box((-0.7, -0.2, 0.0), (-0.4, 0.1, 0.3)),  # on the floor, under the table top
     "chair": box((0.3, -0.2, 0.0), (0.7, 0.2, 0.45)),  # 30 cm from the table
 }
+
+
 def cloud(objects: dict[str, np.ndarray] = ROOM, noise: float = 0.003, rotation: np.ndarray | None = None):
     points = np.concatenate(list(objects.values()))
     segment = np.concatenate([np.full(len(p), i) for i, p in enumerate(objects.values())])

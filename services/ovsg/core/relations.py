@@ -44,6 +44,7 @@ class RelationParams:
     cell_m: float = 0.04  # footprint grid in the horizontal plane
     contact_m: float = 0.05  # vertical gap that still counts as touching (sensor noise, voxels)
     min_support: float = 0.3  # share of A's lowest cells resting on B for "on"
+    hidden_bottom_share: float = 0.3  # of an object's height, unseen below it (see _on)
     inside_share: float = 0.9
     next_to_m: float = 0.10
     near_m: float = 0.50
@@ -117,18 +118,35 @@ def _rotation_to_z(up: np.ndarray) -> np.ndarray:
     return np.stack([e1, e2, up])
 
 
+# Footprint cells are packed into one int64, i * _ROW + j, with i, j shifted to be positive.
+_ROW = 1 << 24
+_NEIGHBOURS = np.array([di * _ROW + dj for di in (-1, 0, 1) for dj in (-1, 0, 1)], np.int64)
+
+
 @dataclass
 class _Body:
-    """One object in the up-aligned frame, voxelised."""
+    """One object in the up-aligned frame, voxelised, with its footprint as sorted cell keys."""
 
     id: int
     points: np.ndarray  # (M, 3) voxel centroids; z is height
-    cells: dict[tuple[int, int], tuple[float, float]]  # footprint cell -> (lowest, highest) z
+    point_cell: np.ndarray  # (M,) cell key of each point
+    cells: np.ndarray  # (C,) sorted unique cell keys
+    cell_lo: np.ndarray  # (C,) lowest z in the cell
+    cell_hi: np.ndarray  # (C,) highest z in the cell
     bottom: float
     top: float
+    median: float
     lo: np.ndarray  # box corners
     hi: np.ndarray
     tree: cKDTree
+
+    def neighbour_spans(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(len(keys), 9) lowest and highest z of this body in the 3 x 3 cells around each key;
+        +inf / -inf where it has no points."""
+        probe = keys[:, None] + _NEIGHBOURS[None, :]
+        index = np.clip(np.searchsorted(self.cells, probe), 0, len(self.cells) - 1)
+        found = self.cells[index] == probe
+        return np.where(found, self.cell_lo[index], np.inf), np.where(found, self.cell_hi[index], -np.inf)
 
 
 def _bodies(points: np.ndarray, segment: np.ndarray, up: np.ndarray, p: RelationParams) -> list[_Body]:
@@ -137,81 +155,123 @@ def _bodies(points: np.ndarray, segment: np.ndarray, up: np.ndarray, p: Relation
         return []
     q = points[keep].astype(np.float64) @ _rotation_to_z(up).T
     seg = segment[keep].astype(np.int64)
-    # One sort over all objects at once: (segment, voxel) keys, then centroids per key.
-    voxel = np.floor(q / p.voxel_m).astype(np.int64)
-    keys = np.column_stack([seg, voxel])
-    uniq, inverse = np.unique(keys, axis=0, return_inverse=True)
-    inverse = inverse.ravel()
-    counts = np.bincount(inverse)
-    centroids = np.zeros((len(uniq), 3))
-    np.add.at(centroids, inverse, q)
-    centroids /= counts[:, None]
-    starts = np.flatnonzero(np.r_[True, uniq[1:, 0] != uniq[:-1, 0]])
-    bounds = np.r_[starts, len(uniq)]
-    bodies = []
-    for s, e in zip(bounds[:-1], bounds[1:], strict=True):
-        pts = centroids[s:e]
-        bodies.append(_body(int(uniq[s, 0]), pts, p))
-    return bodies
+    # One sort over all objects at once by (segment, voxel) packed in an int64: 16 bits per voxel
+    # axis (2 km at 3 cm), 15 for the segment.
+    voxel = np.floor((q - q.min(axis=0)) / p.voxel_m).astype(np.int64)
+    if voxel.max() >= 1 << 16 or seg.max() >= 1 << 15:
+        raise ValueError("scene too large for relations: over 65536 voxels along an axis or 32768 segments")
+    key = (seg << 48) | (voxel[:, 0] << 32) | (voxel[:, 1] << 16) | voxel[:, 2]
+    order = np.argsort(key, kind="stable")
+    key = key[order]
+    starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
+    counts = np.diff(np.r_[starts, len(key)])
+    centroids = np.add.reduceat(q[order], starts, axis=0) / counts[:, None]
+    voxel_seg = key[starts] >> 48
+    origin = np.floor(centroids[:, :2].min(axis=0) / p.cell_m) - 1  # keeps i, j - 1 >= 0
+    ij = (np.floor(centroids[:, :2] / p.cell_m) - origin).astype(np.int64)
+    cell = ij[:, 0] * _ROW + ij[:, 1]
+    bounds = np.r_[np.flatnonzero(np.r_[True, voxel_seg[1:] != voxel_seg[:-1]]), len(voxel_seg)]
+    return [
+        _body(int(voxel_seg[s]), centroids[s:e], cell[s:e])
+        for s, e in zip(bounds[:-1], bounds[1:], strict=True)
+    ]
 
 
-def _body(object_id: int, pts: np.ndarray, p: RelationParams) -> _Body:
-    cell = np.floor(pts[:, :2] / p.cell_m).astype(np.int64)
-    cells: dict[tuple[int, int], tuple[float, float]] = {}
-    for (i, j), z in zip(map(tuple, cell), pts[:, 2], strict=True):
-        lo_hi = cells.get((i, j))
-        cells[(i, j)] = (z, z) if lo_hi is None else (min(lo_hi[0], z), max(lo_hi[1], z))
+def _body(object_id: int, pts: np.ndarray, cell: np.ndarray) -> _Body:
+    order = np.argsort(cell, kind="stable")
+    sorted_cells = cell[order]
+    starts = np.flatnonzero(np.r_[True, sorted_cells[1:] != sorted_cells[:-1]])
+    z = pts[order, 2]
     # 2nd/98th percentiles: a few stray voxels (depth noise at edges) do not move bottom and top.
-    bottom, top = np.percentile(pts[:, 2], [2, 98])
+    bottom, median, top = np.percentile(pts[:, 2], [2, 50, 98])
     return _Body(
-        object_id, pts, cells, float(bottom), float(top), pts.min(axis=0), pts.max(axis=0), cKDTree(pts)
+        id=object_id,
+        points=pts,
+        point_cell=cell,
+        cells=sorted_cells[starts],
+        cell_lo=np.minimum.reduceat(z, starts),
+        cell_hi=np.maximum.reduceat(z, starts),
+        bottom=float(bottom),
+        top=float(top),
+        median=float(median),
+        lo=pts.min(axis=0),
+        hi=pts.max(axis=0),
+        tree=cKDTree(pts),
     )
 
 
-_NEIGHBOURS = [(di, dj) for di in (-1, 0, 1) for dj in (-1, 0, 1)]
-
-
 def _inside(a: _Body, b: _Body, p: RelationParams) -> bool:
+    """A lies within B's footprint and height range, B has material under A (a container's floor,
+    a shelf board) and rises beside A on at least three sides (a bin's walls, a cabinet's back and
+    sides: not a floor segment that bends up into a wall)."""
     margin = 2 * p.cell_m
     if len(b.cells) <= len(a.cells) or a.top - a.bottom > b.top - b.bottom:
         return False
     if np.any(a.lo[:2] < b.lo[:2] - margin) or np.any(a.hi[:2] > b.hi[:2] + margin):
         return False
-    cell = np.floor(a.points[:, :2] / p.cell_m).astype(np.int64)
-    within = np.zeros(len(a.points), bool)
-    floor_under = 0
-    for k, ((i, j), z) in enumerate(zip(map(tuple, cell), a.points[:, 2], strict=True)):
-        spans = [b.cells[(i + di, j + dj)] for di, dj in _NEIGHBOURS if (i + di, j + dj) in b.cells]
-        if spans:
-            within[k] = b.bottom - p.contact_m <= z <= b.top + p.contact_m
-            floor_under += min(lo for lo, _ in spans) <= a.bottom + p.contact_m
-    return within.mean() >= p.inside_share and floor_under >= p.min_support * len(a.points)
+    lows, _ = b.neighbour_spans(a.point_cell)
+    over_b = np.isfinite(lows).any(axis=1)
+    z = a.points[:, 2]
+    within = over_b & (z >= b.bottom - p.contact_m) & (z <= b.top + p.contact_m)
+    floor_under = lows.min(axis=1) <= a.bottom + p.contact_m
+    if within.mean() < p.inside_share or floor_under.sum() < p.min_support * len(a.points):
+        return False
+    return _sides_walled(a, b, p) >= 3
+
+
+def _sides_walled(a: _Body, b: _Body, p: RelationParams) -> int:
+    """On how many of A's four sides (+x, -x, +y, -y, within near_m) B has points beside A's
+    lower half, in the band of A's own extent along the other axis."""
+    mid = (a.bottom + a.top) / 2
+    level = b.points[(b.points[:, 2] >= a.bottom + p.contact_m) & (b.points[:, 2] <= mid + p.contact_m)]
+    sides = 0
+    for axis in (0, 1):
+        other = 1 - axis
+        band = level[(level[:, other] >= a.lo[other]) & (level[:, other] <= a.hi[other])]
+        beyond_hi = (band[:, axis] > a.hi[axis]) & (band[:, axis] <= a.hi[axis] + p.near_m)
+        beyond_lo = (band[:, axis] < a.lo[axis]) & (band[:, axis] >= a.lo[axis] - p.near_m)
+        sides += int(beyond_hi.sum() >= 3) + int(beyond_lo.sum() >= 3)
+    return sides
 
 
 def _on(a: _Body, b: _Body, p: RelationParams) -> bool:
-    """A's lowest cells rest on B's top surface (B's highest point in or next to the cell)."""
-    if np.median(a.points[:, 2]) <= np.median(b.points[:, 2]):
+    """A rests on B: over most of A's lowest cells, B's top surface is right below A.
+
+    "Right below" allows contact_m plus 30 % of A's height: cameras above a ball or a mug never see
+    its underside, so its lowest seen points float above the table by up to about half its height.
+    """
+    if a.median <= b.median:
         return False
-    lowest = [c for c, (lo, _) in a.cells.items() if lo <= a.bottom + p.contact_m]
-    supported = 0
-    for i, j in lowest:
-        tops = [b.cells[(i + di, j + dj)][1] for di, dj in _NEIGHBOURS if (i + di, j + dj) in b.cells]
-        supported += any(abs(t - a.bottom) <= p.contact_m for t in tops)
-    return supported >= p.min_support * len(lowest)
+    allow = p.contact_m + p.hidden_bottom_share * (a.top - a.bottom)
+    lowest = a.cell_lo <= a.bottom + allow
+    if not lowest.any():
+        return False
+    _, highs = b.neighbour_spans(a.cells[lowest])
+    # B's highest point in or next to the cell that is still below A there
+    below = np.where(highs <= a.cell_lo[lowest, None] + p.contact_m, highs, -np.inf).max(axis=1)
+    gap = a.bottom - below
+    supported = (gap >= -p.contact_m) & (gap <= allow)
+    return supported.sum() >= p.min_support * lowest.sum()
 
 
 def _beneath(a: _Body, b: _Body, p: RelationParams) -> bool:
     """A below B's footprint with B above it there, within near_m, and without touching."""
-    over = [(a.cells[c], b.cells[c]) for c in a.cells.keys() & b.cells.keys()]
-    if len(over) < p.min_support * len(a.cells):
+    _, ia, ib = np.intersect1d(a.cells, b.cells, assume_unique=True, return_indices=True)
+    if len(ia) == 0 or len(ia) < p.min_support * len(a.cells):
         return False
-    gaps = [b_lo - a_hi for (_, a_hi), (b_lo, _) in over]
-    return min(gaps) >= -p.contact_m and float(np.median(gaps)) <= p.near_m
+    gaps = b.cell_lo[ib] - a.cell_hi[ia]
+    return gaps.min() >= -p.contact_m and float(np.median(gaps)) <= p.near_m
 
 
 def _gap(a: _Body, b: _Body, limit: float) -> float:
-    small, big = (a, b) if len(a.points) <= len(b.points) else (b, a)
-    d, _ = big.tree.query(small.points, k=1, distance_upper_bound=limit)
+    """Smallest distance between the two bodies' points, inf beyond ``limit``."""
+    # Only points within `limit` of the other body's box can be that close; query the fewer.
+    a_near = a.points[np.all((a.points >= b.lo - limit) & (a.points <= b.hi + limit), axis=1)]
+    b_near = b.points[np.all((b.points >= a.lo - limit) & (b.points <= a.hi + limit), axis=1)]
+    if len(a_near) == 0 or len(b_near) == 0:
+        return float("inf")
+    query, tree = (a_near, b.tree) if len(a_near) <= len(b_near) else (b_near, a.tree)
+    d, _ = tree.query(query, k=1, distance_upper_bound=limit)
     return float(d.min())
 
 
