@@ -16,7 +16,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import open3d as o3d
-from scipy.spatial import cKDTree
 
 from .meshes import box_mesh, cylinder_mesh, grid_rectangle, room_meshes, to_mesh
 from .scene import SceneObject, SyntheticScene, look_at, pinhole
@@ -172,10 +171,20 @@ def _camera_path(n_frames: int) -> list[np.ndarray]:
 
 
 def _surface_points(mesh: o3d.geometry.TriangleMesh) -> np.ndarray:
-    """Vertices and triangle centres: within 2 cm of every surface point at the 4 cm tessellation
-    (deterministic, unlike open3d's sampling, which takes no seed)."""
+    """Vertices and triangle centres (deterministic, unlike open3d's sampling, which takes no seed)."""
     vertices = np.asarray(mesh.vertices)
     return np.concatenate([vertices, vertices[np.asarray(mesh.triangles)].mean(axis=1)])
+
+
+def _mesh_gap(a: o3d.geometry.TriangleMesh, b: o3d.geometry.TriangleMesh) -> float:
+    """Smallest distance between two surfaces: each one's samples against the other's exact triangles."""
+    gaps = []
+    for samples, other in ((a, b), (b, a)):
+        scene = o3d.t.geometry.RaycastingScene()
+        scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(other))
+        query = o3d.core.Tensor(_surface_points(samples).astype(np.float32))
+        gaps.append(float(scene.compute_distance(query).numpy().min()))
+    return min(gaps)
 
 
 def _lateral_truth(objects: list[SceneObject], vertical: Truth) -> Truth:
@@ -183,18 +192,21 @@ def _lateral_truth(objects: list[SceneObject], vertical: Truth) -> Truth:
     from ovsg.core.relations import RelationParams
 
     params = RelationParams()
-    samples = {o.name: _surface_points(o.mesh) for o in objects}
-    trees = {name: cKDTree(pts) for name, pts in samples.items()}
     related = {frozenset((a, b)) for a, _, b in vertical}
     out: Truth = set()
-    names = [o.name for o in objects]
-    for i, a in enumerate(names):
-        for b in names[i + 1 :]:
-            if (a in STRUCTURE and b in STRUCTURE) or frozenset((a, b)) in related:
+    centres = {o.name: np.asarray(o.mesh.get_axis_aligned_bounding_box().get_center()) for o in objects}
+    extents = {o.name: np.asarray(o.mesh.get_axis_aligned_bounding_box().get_extent()) for o in objects}
+    for i, a in enumerate(objects):
+        for b in objects[i + 1 :]:
+            if (a.name in STRUCTURE and b.name in STRUCTURE) or frozenset((a.name, b.name)) in related:
                 continue
-            gap = float(trees[b].query(samples[a], k=1)[0].min())
+            box_gap = np.abs(centres[a.name] - centres[b.name]) - (extents[a.name] + extents[b.name]) / 2
+            if np.linalg.norm(np.maximum(box_gap, 0)) > params.near_m:
+                continue
+            gap = _mesh_gap(a.mesh, b.mesh)
+            first, second = sorted((a.name, b.name))
             if gap <= params.next_to_m:
-                out.add((*sorted((a, b))[:1], "next_to", sorted((a, b))[1]))
+                out.add((first, "next_to", second))
             elif gap <= params.near_m:
-                out.add((*sorted((a, b))[:1], "near", sorted((a, b))[1]))
+                out.add((first, "near", second))
     return out

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import os
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import httpx
@@ -91,14 +91,87 @@ class OvsgClient:
                 raise TimeoutError(f"scene {scene_id} still {scene['status']} after {timeout} s")
             time.sleep(poll)
 
+    def watch(self, scene_id: str, timeout: float | None = None) -> Iterator[dict[str, Any]]:
+        """The scene's record each time it changes, as the server streams it (Server-Sent Events
+        from ``/v1/scenes/{id}/events``), ending with the ``ready`` or ``failed`` one.
+
+        A dropped stream is opened again; ``TimeoutError`` after ``timeout`` seconds (None: as long as
+        it takes); ``OvsgClientError`` 404 if the scene is deleted meanwhile.
+        """
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            remaining = None if deadline is None else deadline - time.monotonic()
+            if remaining is not None and remaining <= 0:
+                raise TimeoutError(f"scene {scene_id} not finished after {timeout} s")
+            # The server sends a keep-alive comment every 15 s, so a quiet minute means a dead stream.
+            read = 60.0 if remaining is None else min(remaining, 60.0)
+            try:
+                for event, data in self._events(f"/v1/scenes/{scene_id}/events", read):
+                    if event == "deleted":
+                        raise OvsgClientError(404, "not_found", f"scene {scene_id!r} was deleted")
+                    if event == "scene":
+                        yield data
+                        if data["status"] in FINAL_STATUSES:
+                            return
+            except (httpx.ReadTimeout, httpx.RemoteProtocolError, httpx.ReadError):
+                continue  # reconnect (or time out above)
+
+    def _events(self, path: str, read_timeout: float) -> Iterator[tuple[str, Any]]:
+        timeout = httpx.Timeout(self._http.timeout.connect, read=read_timeout)
+        try:
+            with self._http.stream("GET", path, timeout=timeout) as response:
+                if response.is_error:
+                    response.read()
+                    raise OvsgClientError.from_response(response)
+                event, data = "message", []
+                for line in response.iter_lines():
+                    if line.startswith("event:"):
+                        event = line[6:].strip()
+                    elif line.startswith("data:"):
+                        data.append(line[5:].strip())
+                    elif not line and data:
+                        yield event, json.loads("".join(data))
+                        event, data = "message", []
+        except httpx.ConnectError as e:
+            raise OvsgClientError(0, "connection_error", f"{self._http.base_url}: {e}") from e
+
     # --- objects and search ----------------------------------------------------------------------
     def objects(self, scene_id: str) -> list[dict[str, Any]]:
         return self._json("GET", f"/v1/scenes/{scene_id}/objects")
 
-    def query(self, scene_id: str, text: str, top_k: int = 5) -> dict[str, Any]:
+    def query(
+        self,
+        scene_id: str,
+        text: str,
+        top_k: int = 5,
+        relation: str | None = None,
+        anchor: str | None = None,
+    ) -> dict[str, Any]:
         """``{"results": [...]}``: the best ``top_k`` objects for ``text`` (object fields plus
-        ``score``), best first."""
-        return self._json("POST", f"/v1/scenes/{scene_id}/query", json={"text": text, "top_k": top_k})
+        ``score``), best first. With ``relation`` ("on", "under", "inside", "next_to", "near") and
+        ``anchor`` text: only objects in that relation to a good match of ``anchor``; each result
+        then has ``relation`` and ``anchor`` (the object it relates to, with its score)."""
+        body: dict[str, Any] = {"text": text, "top_k": top_k}
+        if relation is not None:
+            body["relation"] = {"type": relation, "text": anchor or ""}
+        return self._json("POST", f"/v1/scenes/{scene_id}/query", json=body)
+
+    def query_image(
+        self, scene_id: str, image: str | os.PathLike[str] | bytes, top_k: int = 5
+    ) -> dict[str, Any]:
+        """Like :meth:`query` with a picture (a path or encoded bytes: JPEG, PNG, ...) instead of text."""
+        data = image if isinstance(image, bytes) else open(image, "rb").read()  # noqa: SIM115
+        files = {"image": ("query", data, "application/octet-stream")}
+        return self._json("POST", f"/v1/scenes/{scene_id}/query", files=files, data={"top_k": str(top_k)})
+
+    def graph(self, scene_id: str) -> dict[str, Any]:
+        """``{"nodes", "edges", "up", "up_source"}``: objects and their relations."""
+        return self._json("GET", f"/v1/scenes/{scene_id}/graph")
+
+    def export(self, scene_id: str, format: str = "json", features: bool = False) -> bytes:
+        """The scene as graph.json (``json``), ``npz`` or a rerun recording (``rrd``) bytes."""
+        params = {"format": format, "features": str(features).lower()}
+        return self._request("GET", f"/v1/scenes/{scene_id}/export", params=params).content
 
     def label(self, scene_id: str, labels: Sequence[str]) -> dict[str, dict[str, Any]]:
         """``{object_id: {"label", "score"}}``: each object's best label among ``labels``."""

@@ -87,3 +87,13 @@ def decode_ply(data: bytes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     xyz = np.stack([rows["x"], rows["y"], rows["z"]], axis=1)
     rgb = np.stack([rows["red"], rows["green"], rows["blue"]], axis=1)
     return xyz, rgb, rows["segment"].copy()
+
+
+def decimate_ply(data: bytes, max_points: int) -> bytes:
+    """Every k-th point of an :func:`encode_ply` cloud, k the smallest that leaves <= max_points
+    (for display: a viewer draws 1 M points slowly and gains little from them)."""
+    xyz, rgb, segment = decode_ply(data)
+    step = -(-len(xyz) // max_points)
+    if step <= 1:
+        return data
+    return encode_ply(xyz[::step], rgb[::step], segment[::step])

@@ -106,6 +106,11 @@ class GraphEdge(BaseModel):
     distance: float = Field(description="Smallest gap between the two objects' points, metres.")
 
 
+class CaptureCamera(BaseModel):
+    eye: list[float] = Field(description="Mean position of the capture's cameras.")
+    forward: list[float] = Field(description="Their mean viewing direction (unit).")
+
+
 class SceneGraphEdges(BaseModel):
     """The edges of a scene (artifact ``graph.json``), computed at finalize from the objects' points."""
 
@@ -115,6 +120,9 @@ class SceneGraphEdges(BaseModel):
     )
     params: dict[str, float] = Field(description="Thresholds of ovsg.core.relations.RelationParams.")
     edges: list[GraphEdge]
+    camera: CaptureCamera | None = Field(
+        None, description="Where the capture looked from (a viewer's start)."
+    )
 
 
 class IngestJob(BaseModel):

@@ -13,7 +13,7 @@ import numpy as np
 
 from ..common.errors import InvalidInput
 from ..common.interfaces import ObjectGeometry, ViewRef
-from ..common.schemas import GraphEdge, SceneGraphEdges, SceneParams
+from ..common.schemas import CaptureCamera, GraphEdge, SceneGraphEdges, SceneParams
 from .crops import crop_and_resize
 from .datasets.base import RGBDDataset
 from .fusion import FusedCloud, fuse_frames
@@ -148,10 +148,15 @@ def scene_graph(
     dataset: RGBDDataset, plan: FramePlan, points: np.ndarray, labels: np.ndarray
 ) -> SceneGraphEdges:
     """Relations between the segments, in the up frame of the cameras refined by horizontal planes."""
-    hint = camera_up(np.stack([dataset.pose(i) for i in plan.positions]))
-    axis = estimate_up(points, labels, hint)
+    poses = np.stack([dataset.pose(i) for i in plan.positions])
+    axis = estimate_up(points, labels, camera_up(poses))
     relation_params = RelationParams()
     edges = scene_relations(points, labels, np.array(axis.up), relation_params)
+    forward = poses[:, :3, 2].mean(axis=0)
+    camera = CaptureCamera(
+        eye=list(_xyz(poses[:, :3, 3].mean(axis=0))),
+        forward=list(_xyz(forward / max(np.linalg.norm(forward), 1e-9))),
+    )
     return SceneGraphEdges(
         up=list(axis.up),
         up_source=axis.source,  # type: ignore[arg-type]
@@ -160,6 +165,7 @@ def scene_graph(
             GraphEdge(source=e.source, target=e.target, relation=e.relation, distance=e.distance)
             for e in edges
         ],  # type: ignore[arg-type]
+        camera=camera,
     )
 
 

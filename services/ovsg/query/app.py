@@ -12,7 +12,7 @@ from ..common.store import Store
 from .deps import QueryContext, require_api_key
 from .http_errors import install_error_handlers
 from .metrics import MetricsMiddleware
-from .routes import export, graph, health, prompt_lists, scenes, search
+from .routes import events, export, graph, health, prompt_lists, scenes, search, viewer
 from .scene_cache import SceneCache
 from .search import Searcher
 
@@ -52,5 +52,7 @@ def create_app(
     app.include_router(prompt_lists.router, dependencies=api_key)
     app.include_router(graph.router, dependencies=api_key)
     app.include_router(export.router, dependencies=api_key)
+    app.include_router(events.router, dependencies=api_key)
+    app.include_router(viewer.router)  # a static page; its API calls carry the key
     app.include_router(health.router)
     return app

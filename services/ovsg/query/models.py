@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel, Field, field_validator
 
-from ..common.schemas import GraphEdge, ObjectNode, Relation, SceneStatus
+from ..common.schemas import CaptureCamera, GraphEdge, ObjectNode, Relation, SceneStatus
 
 DEFAULT_TOP_K = 5
 MAX_TOP_K = 1000
@@ -91,3 +91,4 @@ class GraphResponse(BaseModel):
     edges: list[GraphEdge]
     up: list[float] = Field(description="The world's up axis the relations were computed in.")
     up_source: str = Field(description="'planes' (cameras' up refined by horizontal planes) or 'poses'.")
+    camera: CaptureCamera | None = Field(None, description="Where the capture looked from.")

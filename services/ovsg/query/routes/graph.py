@@ -16,5 +16,9 @@ def get_graph(scene_id: str, ctx: Context) -> GraphResponse:
     """Nodes (the object rows) and edges ``{source, target, relation, distance}`` of a ready scene."""
     graph = load_graph(ctx.searcher.cache, scene_id)
     return GraphResponse(
-        nodes=graph.nodes, edges=graph.edges.edges, up=graph.edges.up, up_source=graph.edges.up_source
+        nodes=graph.nodes,
+        edges=graph.edges.edges,
+        up=graph.edges.up,
+        up_source=graph.edges.up_source,
+        camera=graph.edges.camera,
     )

@@ -5,7 +5,7 @@ from __future__ import annotations
 import uuid
 from typing import Annotated
 
-from fastapi import APIRouter, Path, Request, Response
+from fastapi import APIRouter, Path, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
 from ...common import artifacts
@@ -113,11 +113,19 @@ def get_thumbnail(scene_id: str, object_id: ObjectId, ctx: Context) -> Response:
     response_class=Response,
     responses={200: {"content": {PLY_MEDIA_TYPE: {}}}},
 )
-def get_pointcloud(scene_id: str, ctx: Context) -> Response:
+def get_pointcloud(
+    scene_id: str,
+    ctx: Context,
+    max_points: Annotated[
+        int | None, Query(ge=1000, description="Keep every k-th point so that at most this many remain.")
+    ] = None,
+) -> Response:
     """Binary PLY with x y z red green blue segment (the object id, -1 for unassigned points)."""
     require_ready(ctx.store, scene_id)
     data = ctx.store.get_artifact(scene_id, artifacts.POINTCLOUD)
     if data is None:
         raise NotFound(f"scene {scene_id!r} has no point cloud")
+    if max_points is not None:
+        data = artifacts.decimate_ply(data, max_points)
     headers = {"Content-Disposition": f'attachment; filename="{scene_id}.ply"'}
     return Response(data, media_type=PLY_MEDIA_TYPE, headers=headers)
