@@ -13,6 +13,7 @@ x-ovsg: &ovsg
     OVSG_SELECTION_ADDR: selection:50052
     OVSG_MODEL: ${OVSG_MODEL:-ViT-B-32:laion2b_s34b_b79k}
     OVSG_DATA_DIR: /data
+    OVSG_HOST: 0.0.0.0   # servers bind every interface inside their container
   volumes:
     - data:/data        # uploads, shared by query (writes) and ingestion (reads)
     - models:/models    # Hugging Face cache with the CLIP weights (or bake them into the image)
@@ -32,7 +33,7 @@ services:
     depends_on:
       redis: { condition: service_healthy }
     # Text embeddings are cached in-process and shared across replicas in Redis.
-    command: ["encoder", "--port", "50051", "--metrics-port", "9101", "--redis-url", "redis://redis:6379/0"]
+    command: ["encoder", "--port", "50051", "--metrics-port", "9101", "--text-cache-shared"]
     healthcheck:
       test: ["CMD", "ovsg", "health", "127.0.0.1:50051"]
       interval: 10s
@@ -57,7 +58,7 @@ services:
 
   ingestion:
     <<: *ovsg
-    command: ["ingestion", "--http-port", "9100"]
+    command: ["ingestion", "--health-port", "9100"]
     depends_on:
       redis: { condition: service_healthy }
       encoder: { condition: service_healthy }
@@ -68,7 +69,7 @@ services:
 
   query:
     <<: *ovsg
-    command: ["query", "--host", "0.0.0.0", "--port", "8000", "--grpc-port", "50053"]
+    command: ["query", "--port", "8000", "--grpc-port", "50053"]
     ports:
       - "8000:8000"
       - "50053:50053"

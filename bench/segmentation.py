@@ -4,7 +4,7 @@
 
 Steps: fuse the 7-Scenes redkitchen cloud (bench/fuse_redkitchen.py) and write it as a binary
 float32 PCD; build bench/pcl/region_growing.cpp against the system's PCL (g++ + pkg-config; Debian:
-`apt-get install -y libpcl-dev`); run PCL's program and `python -m ovsg.segment_cli`,
+`apt-get install -y libpcl-dev`); run PCL's program and `python -m ovsg.cli.segment`,
 each in its own process (each reports its own peak RSS); compare the labels. Agreement: for every
 PCL segment of >= 100 points, the best IoU with any of our segments, averaged with the segment
 sizes as weights.
@@ -119,7 +119,7 @@ def redkitchen_versus_pcl(workdir: Path, min_size: int, threads: int) -> None:
         str(threads),
     ]  # k, smoothness, curvature, min size, threads
     pcl = run([str(binary), str(cloud_path), str(pcl_labels), *settings], env)
-    our_cmd = [sys.executable, "-m", "ovsg.segment_cli", str(cloud_path), "--out", str(our_labels)]
+    our_cmd = [sys.executable, "-m", "ovsg.cli.segment", str(cloud_path), "--out", str(our_labels)]
     our_cmd += ["--min-size", str(min_size), "--threads", str(threads)]
     ours = run(our_cmd, dict(env, PYTHONPATH=str(REPO / "services")))
 

@@ -10,6 +10,7 @@ data:
   OVSG_SELECTION_ADDR: selection:50052
   OVSG_MODEL: ViT-H-14:laion2b_s32b_b79k
   OVSG_DATA_DIR: /data
+  OVSG_HOST: 0.0.0.0
 ---
 apiVersion: v1
 kind: PersistentVolumeClaim
@@ -50,7 +51,7 @@ spec:
       containers:
         - name: encoder
           image: ovsg:latest
-          args: ["encoder", "--port", "50051", "--metrics-port", "9101", "--redis-url", "redis://redis:6379/0"]
+          args: ["encoder", "--port", "50051", "--metrics-port", "9101", "--text-cache-shared"]
           envFrom: [{ configMapRef: { name: ovsg-config } }]
           ports: [{ containerPort: 50051 }, { containerPort: 9101, name: metrics }]
           resources: { limits: { nvidia.com/gpu: 1 } }
@@ -99,7 +100,7 @@ spec:
       containers:
         - name: ingestion
           image: ovsg:latest
-          args: ["ingestion", "--http-port", "9100"]
+          args: ["ingestion", "--health-port", "9100"]
           envFrom: [{ configMapRef: { name: ovsg-config } }]
           volumeMounts: [{ name: data, mountPath: /data }]
           livenessProbe: { httpGet: { path: /healthz, port: 9100 }, periodSeconds: 10 }
@@ -117,7 +118,7 @@ spec:
       containers:
         - name: query
           image: ovsg:latest
-          args: ["query", "--host", "0.0.0.0", "--port", "8000", "--grpc-port", "50053"]
+          args: ["query", "--port", "8000", "--grpc-port", "50053"]
           envFrom: [{ configMapRef: { name: ovsg-config } }]
           ports: [{ containerPort: 8000 }, { containerPort: 50053 }]
           volumeMounts: [{ name: data, mountPath: /data }]

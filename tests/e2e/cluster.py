@@ -33,16 +33,8 @@ class Cluster:
 
 
 def _encoder_args(port: int, metrics_port: int) -> list[str]:
-    # As docker-compose.yml runs it: text embeddings shared through Redis.
-    return [
-        "encoder",
-        "--port",
-        str(port),
-        "--metrics-port",
-        str(metrics_port),
-        "--redis-url",
-        TEST_REDIS_URL,
-    ]
+    # As docker-compose.yml runs it: text embeddings shared through Redis (OVSG_REDIS_URL).
+    return ["encoder", "--port", str(port), "--metrics-port", str(metrics_port), "--text-cache-shared"]
 
 
 @contextmanager
@@ -60,9 +52,7 @@ def running_cluster(tmp: Path, model: str, n_encoders: int):
     procs: list[ServiceProcess] = []
     try:
         encoders = [
-            ServiceProcess(
-                f"encoder{i}", ["encoder", "--port", str(p), "--metrics-port", str(m)], tmp, env
-            ).start()
+            ServiceProcess(f"encoder{i}", _encoder_args(p, m), tmp, env).start()
             for i, (p, m) in enumerate(zip(enc_ports, enc_metrics, strict=True))
         ]
         procs.extend(encoders)
@@ -71,7 +61,7 @@ def running_cluster(tmp: Path, model: str, n_encoders: int):
         procs.append(ServiceProcess("selection", ["selection", "--port", str(sel_port)], tmp, env).start())
         procs[-1].wait_grpc(f"127.0.0.1:{sel_port}")
         procs.append(
-            ServiceProcess("ingestion", ["ingestion", "--http-port", str(ing_port)], tmp, env).start()
+            ServiceProcess("ingestion", ["ingestion", "--health-port", str(ing_port)], tmp, env).start()
         )
         procs[-1].wait_http(f"http://127.0.0.1:{ing_port}/healthz")
         query_args = ["query", "--port", str(http_port), "--grpc-port", str(grpc_port)]

@@ -14,8 +14,9 @@ from pathlib import Path
 
 import pytest
 
-from ovsg.embedded import build_embedded
+from ovsg.common.settings import Settings
 from ovsg.evaluation import cli as evaluation_cli
+from ovsg.wiring import build_embedded
 from ovsg_client import OvsgClient
 from tests.servers import http_server
 from tests.synthetic import PROBE_COLORS, make_archive, make_room_scene, write_replica, write_replica_habitat
@@ -62,7 +63,8 @@ def served_room(room, tmp_path_factory):
     """(server URL, scene id) of the room ingested by the app `ovsg serve` runs, served by uvicorn
     on a free port."""
     _, _, archive = room
-    system = build_embedded(tmp_path_factory.mktemp("serve") / "data", "probe-color")
+    data_dir = tmp_path_factory.mktemp("serve") / "data"
+    system = build_embedded(Settings(data_dir=data_dir, model="probe-color"))
     try:
         with http_server(system.app) as url, OvsgClient(url) as client:
             scene_id = client.upload(archive, params=E2E_PARAMS)["id"]

@@ -49,10 +49,9 @@ def encode_directly(
 @pytest.fixture(scope="module")
 def random_server() -> Iterator[tuple[EncoderService, str]]:
     service = EncoderService(f"random:{ARCH}", device="cpu")
-    server, port = create_server(service, "127.0.0.1:0")
-    server.start()
-    yield service, f"127.0.0.1:{port}"
-    server.stop(0).wait()
+    server = create_server(service, "127.0.0.1:0").start()
+    yield service, f"127.0.0.1:{server.port}"
+    server.stop(0)
     service.close()
 
 

@@ -12,6 +12,7 @@ from prometheus_client import REGISTRY
 from ovsg.common import grpc_util
 from ovsg.common.encoder_client import EncoderClient
 from ovsg.common.errors import InvalidInput
+from ovsg.common.limits import MAX_TEXT_CHARS
 from ovsg.encoder.server import SERVICE_NAME, create_server
 from ovsg.encoder.service import EncoderService
 from ovsg.v1 import encoder_pb2, encoder_pb2_grpc
@@ -26,10 +27,9 @@ def queue_depth() -> float:
 @pytest.fixture(scope="module")
 def probe_server() -> Iterator[tuple[EncoderService, str]]:
     service = EncoderService("probe-color", max_wait_ms=2)
-    server, port = create_server(service, "127.0.0.1:0")
-    server.start()
-    yield service, f"127.0.0.1:{port}"
-    server.stop(0).wait()
+    server = create_server(service, "127.0.0.1:0").start()
+    yield service, f"127.0.0.1:{server.port}"
+    server.stop(0)
     service.close()
 
 
@@ -82,8 +82,8 @@ def test_pixel_count_mismatch_is_invalid_argument(probe_server: tuple[EncoderSer
 def test_full_queue_is_resource_exhausted() -> None:
     # One row may wait (max_queue=1) and a batch waits up to 2 s to fill: the second caller is refused.
     service = EncoderService("probe-color", max_batch=64, max_wait_ms=2000, max_queue=1)
-    server, port = create_server(service, "127.0.0.1:0")
-    server.start()
+    server = create_server(service, "127.0.0.1:0").start()
+    port = server.port
     one = encoder_pb2.EncodeImagesRequest(count=1, height=S, width=S, pixels=b"\0" * (S * S * 3))
     try:
         with grpc.insecure_channel(f"127.0.0.1:{port}") as channel:  # a plain channel: no retries
@@ -97,5 +97,10 @@ def test_full_queue_is_resource_exhausted() -> None:
             assert err.value.code() == grpc.StatusCode.RESOURCE_EXHAUSTED
             assert grpc_util.from_matrix(waiting.result()).shape == (1, 8)
     finally:
-        server.stop(0).wait()
+        server.stop(0)
         service.close()
+
+
+def test_text_over_the_limit_is_invalid_input(client: EncoderClient) -> None:
+    with pytest.raises(InvalidInput, match=f"longer than {MAX_TEXT_CHARS} characters"):
+        client.encode_texts(["red " * MAX_TEXT_CHARS])

@@ -18,10 +18,10 @@ from ovsg.common.prompts import PROBE_ENTROPY_PROMPTS, prompt_list_names
 from ovsg.common.schemas import SceneRecord, SceneStatus
 from ovsg.common.settings import Settings
 from ovsg.common.store import LocalStore, RedisStore, Store
-from ovsg.embedded import build_embedded
 from ovsg.encoder.service import EncoderService
 from ovsg.query.app import create_app
 from ovsg.selection.service import SelectionService
+from ovsg.wiring import build_embedded
 from ovsg_client import OvsgClient, OvsgClientError
 from tests.e2e.scene_checks import build_archive, majority_instance
 from tests.servers import http_server
@@ -186,7 +186,7 @@ def test_prompt_lists_need_the_api_key(tmp_path, probe) -> None:
 @pytest.mark.slow
 def test_scene_params_name_a_registered_list(tmp_path) -> None:
     scene, archive = build_archive(tmp_path)
-    system = build_embedded(tmp_path / "data", "probe-color")
+    system = build_embedded(Settings(data_dir=tmp_path / "data", model="probe-color"))
     try:
         with http_server(system.app) as url, OvsgClient(url) as client:
             assert (

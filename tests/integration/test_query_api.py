@@ -27,7 +27,7 @@ from fastapi import FastAPI
 from PIL import Image
 from prometheus_client import REGISTRY
 
-from ovsg import client_cli
+from ovsg.cli import client as client_cli
 from ovsg.common import artifacts, grpc_util, keys
 from ovsg.common.interfaces import EncoderAPI
 from ovsg.common.jobs import JobQueue, LocalJobQueue, RedisJobQueue
@@ -488,8 +488,8 @@ def test_readiness_fails_when_the_store_is_down(encoder, tmp_path) -> None:
 # --- gRPC ----------------------------------------------------------------------------------------------
 def test_grpc_search_ranks_like_rest(api: Harness) -> None:
     scene_id = api.ready_scene()
-    server, port = create_server(api.app.state.query.searcher, "127.0.0.1:0")
-    server.start()
+    server = create_server(api.app.state.query.searcher, "127.0.0.1:0").start()
+    port = server.port
     try:
         assert grpc_util.check_health(f"127.0.0.1:{port}", "ovsg.v1.Query")
         with grpc.insecure_channel(f"127.0.0.1:{port}") as channel:
@@ -518,7 +518,7 @@ def test_grpc_search_ranks_like_rest(api: Harness) -> None:
                     stub.Search(request, timeout=10)
                 assert err.value.code() == status
     finally:
-        server.stop(None)
+        server.stop(0)
 
 
 # --- the Python client and the CLI -----------------------------------------------------------------

@@ -30,11 +30,10 @@ def probe():
 @pytest.fixture
 def served(tmp_path, probe):
     store = LocalStore(tmp_path)
-    server, port = create_server(SelectionService(store, probe), "127.0.0.1:0")
-    server.start()
-    with SelectionClient(f"127.0.0.1:{port}", timeout_s=10) as client:
-        yield client, store, port
-    server.stop(grace=None)
+    server = create_server(SelectionService(store, probe), "127.0.0.1:0").start()
+    with SelectionClient(f"127.0.0.1:{server.port}", timeout_s=10) as client:
+        yield client, store, server.port
+    server.stop(0)
 
 
 def geometry(object_id: int) -> ObjectGeometry:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import io
 
-from ovsg.client_cli import ProgressBar, format_progress, format_results
+from ovsg.cli.client import ProgressBar, format_progress, format_results
 
 
 def test_progress_line_shows_fraction_and_stage() -> None:

@@ -96,5 +96,3 @@ def test_service_validates_crops() -> None:
             service.encode_images(np.zeros((1, 32, 32, 3), np.uint8))
         with pytest.raises(InvalidInput, match="uint8"):
             service.encode_images(np.zeros((1, S, S, 3), np.float32))
-        with pytest.raises(InvalidInput, match="strings"):
-            service.encode_texts(["red", 3])  # type: ignore[list-item]

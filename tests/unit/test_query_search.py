@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ovsg.common import artifacts
+from ovsg.common import artifacts, limits
 from ovsg.common.errors import Conflict, InvalidInput, NotFound, OvsgError
 from ovsg.common.schemas import ObjectNode, SceneRecord, SceneStatus
 from ovsg.common.store import LocalStore
@@ -100,15 +100,20 @@ def test_cache_refuses_scenes_that_are_not_ready_or_broken(store: LocalStore) ->
         cache.get("m")
 
 
-def test_searcher_validates_and_ranks_with_the_encoder(store: LocalStore) -> None:
+def test_the_edge_limits_refuse_bad_queries() -> None:
+    for text, top_k in [("", 5), ("   ", 5), ("red", 0), ("red", 1001), ("x" * 2001, 5)]:
+        with pytest.raises(InvalidInput):
+            limits.check_top_k(top_k)
+            limits.check_text(text)
+    assert limits.check_text("x" * limits.MAX_TEXT_CHARS) and limits.check_top_k(limits.MAX_TOP_K)
+
+
+def test_searcher_ranks_and_labels_with_the_encoder(store: LocalStore) -> None:
     model = ProbeColorModel()
     put_ready_scene(store, "s", model.encode_texts(["green", "red", "blue"]), ids=[10, 20, 30])
     searcher = Searcher(SceneCache(store), model)
     hits = searcher.search("s", "something red", top_k=2)
     assert [h.object.id for h in hits] == [20, 10] and hits[0].score == pytest.approx(1.0)
-    for text, top_k in [("", 5), ("   ", 5), ("red", 0), ("red", 1001), ("x" * 2001, 5)]:
-        with pytest.raises(InvalidInput):
-            searcher.search("s", text, top_k)
     labels = searcher.label("s", ["@probe"])
     assert {oid: label for oid, (label, _) in labels.items()} == {10: "green", 20: "red", 30: "blue"}
     assert [score for _, score in labels.values()] == pytest.approx([1.0, 1.0, 1.0])

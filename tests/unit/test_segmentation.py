@@ -10,7 +10,7 @@ import open3d as o3d
 import pytest
 from scipy.spatial import cKDTree
 
-from ovsg import segment_cli
+from ovsg.cli import segment as segment_cli
 from ovsg.common.errors import InvalidInput
 from ovsg.core.segmentation import segment_points
 

@@ -19,11 +19,8 @@ from ..v1 import encoder_pb2, encoder_pb2_grpc
 from . import grpc_util
 from .errors import InvalidInput, from_grpc_error
 from .interfaces import ModelInfo
-from .settings import get_settings
 
-CROPS_PER_REQUEST = 32
 TEXTS_PER_REQUEST = 256
-MAX_IN_FLIGHT = 8
 
 
 class EncoderClient:
@@ -31,15 +28,14 @@ class EncoderClient:
 
     def __init__(
         self,
-        target: str | None = None,
-        timeout_s: float | None = None,
-        crops_per_request: int = CROPS_PER_REQUEST,
-        max_in_flight: int = MAX_IN_FLIGHT,
+        target: str,
+        timeout_s: float = 60.0,
+        crops_per_request: int = 32,
+        max_in_flight: int = 4,
         wait_for_ready: bool = True,
     ):
-        settings = get_settings()
-        self.target = target or settings.encoder_addr
-        self._timeout_s = timeout_s or settings.grpc_timeout_s
+        self.target = target
+        self._timeout_s = timeout_s
         self._crops_per_request = crops_per_request
         self._max_in_flight = max_in_flight
         # Wait (within the deadline) for a replica to come up instead of failing at once.

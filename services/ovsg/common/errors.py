@@ -1,4 +1,11 @@
-"""One exception hierarchy, mapped once to HTTP status codes and once to gRPC status codes."""
+"""One exception hierarchy, mapped once to HTTP status codes and once to gRPC status codes.
+
+Several classes share a gRPC status (FAILED_PRECONDITION: Conflict and ModelUnavailable), so a
+server also sends the class's ``code`` in the trailing metadata entry ``ovsg-error``; the client
+raises the same class again (``from_grpc_error``). Only ``transient`` errors are worth retrying:
+the gRPC channel retries UNAVAILABLE and RESOURCE_EXHAUSTED, the ingestion worker re-queues a scene
+that failed with one.
+"""
 
 from __future__ import annotations
 
@@ -11,6 +18,7 @@ class OvsgError(Exception):
     http_status = 500
     grpc_status = grpc.StatusCode.INTERNAL
     code = "internal"
+    transient = False  # True: the same request may succeed later (retry, re-queue)
 
     def __init__(self, message: str):
         super().__init__(message)
@@ -46,8 +54,10 @@ class Conflict(OvsgError):
 
 
 class TooLarge(OvsgError):
+    """The request is bigger than a limit allows; sending it again will not help."""
+
     http_status = 413
-    grpc_status = grpc.StatusCode.RESOURCE_EXHAUSTED
+    grpc_status = grpc.StatusCode.INVALID_ARGUMENT  # not RESOURCE_EXHAUSTED: the channel retries that
     code = "too_large"
 
 
@@ -57,12 +67,16 @@ class Overloaded(OvsgError):
     http_status = 503
     grpc_status = grpc.StatusCode.RESOURCE_EXHAUSTED
     code = "overloaded"
+    transient = True
 
 
 class Unavailable(OvsgError):
+    """Another service cannot be reached (yet); the caller may retry."""
+
     http_status = 503
     grpc_status = grpc.StatusCode.UNAVAILABLE
     code = "unavailable"
+    transient = True
 
 
 class ModelUnavailable(OvsgError):
@@ -73,7 +87,20 @@ class ModelUnavailable(OvsgError):
     code = "model_unavailable"
 
 
-_FROM_GRPC = {
+GRPC_ERROR_KEY = "ovsg-error"  # trailing metadata: the OvsgError class's code
+
+
+def _subclasses(cls: type[OvsgError]) -> list[type[OvsgError]]:
+    return [cls] + [sub for child in cls.__subclasses__() for sub in _subclasses(child)]
+
+
+def error_class(code: str) -> type[OvsgError]:
+    """The class whose ``code`` this is (OvsgError itself for an unknown code)."""
+    return next((c for c in _subclasses(OvsgError) if c.code == code), OvsgError)
+
+
+# For errors that carry no ovsg-error metadata: gRPC's own (deadline, connection) or a foreign server.
+_FROM_GRPC_STATUS = {
     grpc.StatusCode.INVALID_ARGUMENT: InvalidInput,
     grpc.StatusCode.NOT_FOUND: NotFound,
     grpc.StatusCode.FAILED_PRECONDITION: Conflict,
@@ -85,8 +112,11 @@ _FROM_GRPC = {
 
 
 def from_grpc_error(err: grpc.RpcError) -> OvsgError:
-    """Turn a failed call back into the exception the remote side raised (best effort)."""
+    """Turn a failed call back into the exception the remote side raised."""
     status = err.code() if hasattr(err, "code") else grpc.StatusCode.UNKNOWN
-    details = err.details() if hasattr(err, "details") else str(err)
-    cls = _FROM_GRPC.get(status, OvsgError)
-    return cls(f"{details} (gRPC {status.name})")
+    details = (err.details() if hasattr(err, "details") else None) or str(err)
+    trailing = err.trailing_metadata() if hasattr(err, "trailing_metadata") else None
+    code = dict(trailing or ()).get(GRPC_ERROR_KEY)
+    if code is not None:
+        return error_class(code)(details)
+    return _FROM_GRPC_STATUS.get(status, OvsgError)(f"{details} (gRPC {status.name})")

@@ -1,5 +1,5 @@
-"""gRPC helpers: channels (round robin, retries, message sizes), servers with the standard health
-check, ndarray <-> Matrix conversion and the OvsgError -> status code mapping."""
+"""gRPC helpers: channels (round robin, retries, message sizes), the one server scaffolding (health
+check, drain on SIGTERM), ndarray <-> Matrix conversion and the OvsgError -> status code mapping."""
 
 from __future__ import annotations
 
@@ -8,8 +8,9 @@ import json
 import logging
 import signal
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent import futures
+from dataclasses import dataclass
 from typing import Any, TypeVar
 
 import grpc
@@ -17,7 +18,7 @@ import numpy as np
 from grpc_health.v1 import health, health_pb2, health_pb2_grpc
 
 from ..v1 import common_pb2
-from .errors import OvsgError
+from .errors import GRPC_ERROR_KEY, InvalidInput, OvsgError
 
 log = logging.getLogger(__name__)
 
@@ -61,57 +62,77 @@ def make_channel(target: str) -> grpc.Channel:
     return grpc.insecure_channel(target, options=CHANNEL_OPTIONS)
 
 
-def create_server(
-    address: str,
-    add_servicers: Callable[[grpc.Server], None],
-    service_names: list[str],
-    max_workers: int = 8,
-) -> tuple[grpc.Server, int, health.HealthServicer]:
-    """Build (not start) a server bound to ``address`` (port 0 picks a free one).
+@dataclass(frozen=True)
+class ServiceBinding:
+    """One gRPC service to put on a server: its generated ``add_*_to_server`` function, the
+    servicer object and its full name (for the health check)."""
 
-    Returns the server, the bound port and the health servicer (already SERVING for every name).
-    """
+    add_to_server: Callable[[Any, grpc.Server], None]
+    servicer: Any
+    name: str
+
+
+class GrpcServer:
+    """A gRPC server with the standard health check, built by :func:`build_server`; the one
+    scaffolding every ovsg gRPC service runs on."""
+
+    def __init__(self, server: grpc.Server, port: int, health_servicer: health.HealthServicer, name: str):
+        self.server, self.port, self.health, self.name = server, port, health_servicer, name
+
+    def start(self) -> GrpcServer:
+        self.server.start()
+        log.info("%s serving gRPC on port %d", self.name, self.port)
+        return self
+
+    def stop(self, grace_s: float = 10.0) -> None:
+        """Drain: health says NOT_SERVING, no new calls are taken, calls in flight get ``grace_s``."""
+        log.info("%s stopping: finishing calls in flight (up to %.0f s)", self.name, grace_s)
+        self.health.enter_graceful_shutdown()
+        self.server.stop(grace_s).wait()
+
+    def serve_until_signal(
+        self, grace_s: float = 10.0, on_started: Callable[[int], None] | None = None
+    ) -> None:
+        """Start, block until SIGTERM/SIGINT, then :meth:`stop`."""
+        stop = threading.Event()
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                signal.signal(sig, lambda *_: stop.set())
+        self.start()
+        if on_started is not None:
+            on_started(self.port)
+        while not stop.wait(1.0):  # a timed wait keeps the main thread responsive to signals
+            pass
+        self.stop(grace_s)
+
+
+def build_server(
+    address: str, services: Sequence[ServiceBinding], name: str, max_workers: int = 8
+) -> GrpcServer:
+    """A server (not started) bound to ``address`` ("host:0" picks a free port) with every service
+    in ``services`` and the health check SERVING for each of them."""
     server = grpc.server(
-        futures.ThreadPoolExecutor(max_workers=max_workers),
+        futures.ThreadPoolExecutor(max_workers=max_workers, thread_name_prefix=f"grpc-{name}"),
         options=[
             ("grpc.max_send_message_length", MAX_MESSAGE_BYTES),
             ("grpc.max_receive_message_length", MAX_MESSAGE_BYTES),
         ],
     )
-    add_servicers(server)
+    for binding in services:
+        binding.add_to_server(binding.servicer, server)
     health_servicer = health.HealthServicer()
     health_pb2_grpc.add_HealthServicer_to_server(health_servicer, server)
-    for name in ["", *service_names]:
-        health_servicer.set(name, health_pb2.HealthCheckResponse.SERVING)
+    for service_name in ["", *(b.name for b in services)]:
+        health_servicer.set(service_name, health_pb2.HealthCheckResponse.SERVING)
     port = server.add_insecure_port(address)
     if port == 0:
         raise OSError(f"could not bind gRPC server to {address}")
-    return server, port, health_servicer
+    return GrpcServer(server, port, health_servicer, name)
 
 
-def serve_until_signal(
-    server: grpc.Server,
-    health_servicer: health.HealthServicer,
-    name: str,
-    port: int,
-    grace_s: float = 10.0,
-    on_started: Callable[[int], None] | None = None,
-) -> None:
-    """Start ``server``, block until SIGTERM/SIGINT, then drain: health says NOT_SERVING, no new
-    calls are taken and calls in flight get ``grace_s`` to finish."""
-    stop = threading.Event()
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            signal.signal(sig, lambda *_: stop.set())
-    server.start()
-    log.info("%s serving on port %d", name, port)
-    if on_started is not None:
-        on_started(port)
-    while not stop.wait(1.0):  # a timed wait keeps the main thread responsive to signals
-        pass
-    log.info("%s stopping: finishing calls in flight (up to %.0f s)", name, grace_s)
-    health_servicer.enter_graceful_shutdown()
-    server.stop(grace_s).wait()
+def grpc_address(host: str, port: int) -> str:
+    """host:port with an IPv6 literal bracketed, as gRPC expects."""
+    return f"[{host}]:{port}" if ":" in host and not host.startswith("[") else f"{host}:{port}"
 
 
 def check_health(target: str, service: str = "", timeout: float = 2.0) -> bool:
@@ -142,6 +163,11 @@ def from_matrix(msg: common_pb2.Matrix) -> np.ndarray:
 F = TypeVar("F", bound=Callable[..., Any])
 
 
+def _abort(context: grpc.ServicerContext, error: OvsgError) -> None:
+    context.set_trailing_metadata(((GRPC_ERROR_KEY, error.code),))
+    context.abort(error.grpc_status, error.message)
+
+
 def map_errors(fn: F) -> F:
     """Servicer method decorator: OvsgError and ValueError leave as gRPC status codes."""
 
@@ -150,9 +176,9 @@ def map_errors(fn: F) -> F:
         try:
             return fn(self, request, context)
         except OvsgError as e:
-            context.abort(e.grpc_status, e.message)
+            _abort(context, e)
         except ValueError as e:
-            context.abort(grpc.StatusCode.INVALID_ARGUMENT, str(e))
+            _abort(context, InvalidInput(str(e)))
         except Exception as e:  # a bug: log it, answer INTERNAL, keep serving
             log.exception("unhandled error in %s", fn.__name__)
             context.abort(grpc.StatusCode.INTERNAL, f"{type(e).__name__}: {e}")

@@ -8,6 +8,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from .limits import MAX_LABELS, MAX_TEXT_CHARS
+
 
 class SceneStatus(str, enum.Enum):
     queued = "queued"
@@ -59,6 +61,8 @@ class SceneParams(BaseModel):
             v = [p.strip() for p in v if p and p.strip()]
             if not v:
                 raise ValueError("prompt list must contain at least one non-empty prompt")
+            if len(v) > MAX_LABELS or any(len(p) > MAX_TEXT_CHARS for p in v):
+                raise ValueError(f"at most {MAX_LABELS} prompts of at most {MAX_TEXT_CHARS} characters")
         return v
 
 

@@ -13,7 +13,6 @@ from ..v1 import selection_pb2, selection_pb2_grpc
 from .errors import InvalidInput, from_grpc_error
 from .grpc_util import CHANNEL_OPTIONS, MAX_MESSAGE_BYTES, to_matrix
 from .interfaces import ObjectGeometry, SelectedView, ViewRef
-from .settings import get_settings
 
 SERVICE_NAME = selection_pb2.DESCRIPTOR.services_by_name["Selection"].full_name
 # gRPC keeps a copy of a request to retry it, 256 KiB by default: an AddViews of 256 ViT-H views is
@@ -93,9 +92,9 @@ class SelectionClient:
     scene's calls spread over several replicas would find the scene "not begun").
     """
 
-    def __init__(self, target: str, timeout_s: float | None = None) -> None:
+    def __init__(self, target: str, timeout_s: float = 60.0) -> None:
         self.target = target
-        self.timeout_s = get_settings().grpc_timeout_s if timeout_s is None else timeout_s
+        self.timeout_s = timeout_s
         self._channel = grpc.insecure_channel(target, options=[*CHANNEL_OPTIONS, *_RETRY_BUFFER_OPTIONS])
         self._stub = selection_pb2_grpc.SelectionStub(self._channel)
 

@@ -1,34 +1,108 @@
-"""Process-wide configuration, read once from ``OVSG_*`` environment variables."""
+"""Every knob of every ovsg process, in one place.
+
+Each field is read from the environment as ``OVSG_<NAME>`` and, where a command exposes it, from the
+flag ``--<name>`` (underscores as dashes); the flag wins. ``add_arguments`` builds those flags with
+the field's description and its current value as help, ``from_args`` turns parsed flags back into a
+``Settings``. Constructors take plain values: only composition roots (``ovsg.wiring``, the CLI)
+read settings.
+"""
 
 from __future__ import annotations
 
+import argparse
+import types
+import typing
 from functools import lru_cache
 from pathlib import Path
+from typing import Any, Literal
 
-from pydantic import Field
+from pydantic import Field, ValidationError
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from .errors import InvalidInput
+
 DEFAULT_MODEL = "ViT-B-32:laion2b_s34b_b79k"
+ENV_PREFIX = "OVSG_"
 
 
 class Settings(BaseSettings):
-    model_config = SettingsConfigDict(env_prefix="OVSG_", extra="ignore")
+    model_config = SettingsConfigDict(env_prefix=ENV_PREFIX, extra="ignore")
 
-    redis_url: str = Field("redis://127.0.0.1:6379/0", description="Store and job bus in deployments.")
-    data_dir: Path = Field(Path("./data"), description="Blob volume: uploads and scratch space.")
+    # --- where the parts are ----------------------------------------------------------------------
+    redis_url: str = Field("redis://127.0.0.1:6379/0", description="Store and job bus (deployments).")
+    data_dir: Path = Field(Path("./data"), description="Blob volume: uploads, scratch, embedded store.")
     encoder_addr: str = Field(
         "127.0.0.1:50051",
-        description="gRPC target of the encoder: dns:///encoder:50051 or ipv4:h1:p1,h2:p2 (round robin).",
+        description="gRPC target of the encoder: host:port, dns:///encoder:50051 or ipv4:h1:p1,h2:p2 "
+        "(round robin over every address).",
     )
     selection_addr: str = Field("127.0.0.1:50052", description="gRPC target of the selection service.")
-    model: str = Field(DEFAULT_MODEL, description="Encoder model name (see `ovsg encoder --help`).")
-    device: str = Field("auto", description="Torch device for the encoder: auto, cpu, cuda, cuda:N.")
-    api_keys: str = Field("", description="Comma-separated API keys; empty disables authentication.")
-    max_upload_mb: int = Field(2048, description="Uploads larger than this are refused with 413.")
-    # An archive may unpack to at most this multiple of max_upload_mb (zip bombs).
-    max_unpack_ratio: int = Field(4)
-    grpc_timeout_s: float = Field(60.0, description="Deadline of every inter-service gRPC call.")
-    log_level: str = Field("INFO")
+
+    # --- serving ------------------------------------------------------------------------------------
+    host: str = Field("127.0.0.1", description="Address the servers bind (0.0.0.0 in containers).")
+    http_port: int = Field(8000, ge=0, le=65535, description="REST port of `ovsg query` and `ovsg serve`.")
+    grpc_port: int = Field(50053, ge=0, le=65535, description="gRPC Query port of `ovsg query`.")
+    encoder_port: int = Field(50051, ge=0, le=65535, description="gRPC port of `ovsg encoder`.")
+    selection_port: int = Field(50052, ge=0, le=65535, description="gRPC port of `ovsg selection`.")
+    health_port: int = Field(
+        9100, ge=0, le=65535, description="/healthz and /metrics port of `ovsg ingestion` (0: off)."
+    )
+    metrics_port: int | None = Field(
+        None, ge=0, le=65535, description="Prometheus /metrics port of `ovsg encoder` (unset: off)."
+    )
+    api_keys: str = Field("", description="Comma-separated API keys the REST API accepts; empty: no auth.")
+    max_upload_mb: int = Field(2048, ge=1, description="Uploads larger than this are refused with 413.")
+    max_unpack_ratio: int = Field(
+        4, ge=1, description="An archive may unpack to at most this multiple of max_upload_mb (bombs)."
+    )
+    grpc_timeout_s: float = Field(60.0, gt=0, description="Deadline of every inter-service gRPC call.")
+    scene_cache_size: int = Field(16, ge=1, description="Ready scenes a query process keeps decoded.")
+    log_level: str = Field("INFO", description="Python log level of the service processes.")
+
+    # --- encoder ------------------------------------------------------------------------------------
+    model: str = Field(
+        DEFAULT_MODEL,
+        description="ARCH:TAG (offline, from the HF cache), ARCH:/path/to/checkpoint, random:ARCH or "
+        "probe-color.",
+    )
+    device: str = Field("auto", description="Torch device of the encoder: auto, cpu, cuda, cuda:N.")
+    precision: Literal["auto", "fp32", "bf16", "fp16"] = Field(
+        "auto", description="auto: fp32 on CPU, bf16 (or fp16) on CUDA; bf16 pays off on CPUs with AMX."
+    )
+    torch_threads: int | None = Field(
+        None, ge=1, description="torch intra-op threads of the encoder (unset: every usable CPU)."
+    )
+    encoder_max_batch: int = Field(64, ge=1, description="Rows per encoder forward pass.")
+    encoder_max_wait_ms: float = Field(5.0, ge=0, description="How long a batch waits to fill up.")
+    encoder_max_queue: int = Field(4096, ge=1, description="Rows waiting before callers are refused.")
+    text_cache_size: int = Field(4096, ge=0, description="Text embeddings kept in each encoder process.")
+    text_cache_shared: bool = Field(
+        False, description="Share text embeddings across encoder replicas through redis_url."
+    )
+
+    # --- ingestion ----------------------------------------------------------------------------------
+    consumer: str | None = Field(None, description="Consumer name in the job group (unset: host-pid).")
+    encode_batch: int = Field(32, ge=1, description="Crops per encoder request.")
+    encode_in_flight: int = Field(
+        4, ge=1, description="Encoder requests in flight per scene (spread over the replicas)."
+    )
+    job_heartbeat_s: float = Field(30.0, gt=0, description="How often a worker says a job is alive.")
+    job_reclaim_s: float = Field(
+        900.0, gt=0, description="A job silent this long is taken over by another worker."
+    )
+    job_max_attempts: int = Field(3, ge=1, description="A scene fails after this many transient failures.")
+
+    # --- selection ----------------------------------------------------------------------------------
+    prompt_template: str = Field(
+        "{}", description="Text sent to the encoder for a label, e.g. 'a photo of a {}'."
+    )
+    selection_idle_s: float = Field(
+        3600.0, gt=0, description="A scene with no selection call for this long was abandoned."
+    )
+
+    # --- clients (ovsg upload, ask, eval) -------------------------------------------------------------
+    server: str = Field("http://127.0.0.1:8000", description="Base URL of the ovsg REST API.")
+    api_key: str | None = Field(None, description="X-API-Key the client sends.")
 
     @property
     def max_unpacked_bytes(self) -> int:
@@ -42,4 +116,74 @@ class Settings(BaseSettings):
 
 @lru_cache(maxsize=1)
 def get_settings() -> Settings:
+    """The environment's settings (flags not applied); for composition roots only."""
     return Settings()
+
+
+# --- flags ------------------------------------------------------------------------------------------
+def flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def env_name(name: str) -> str:
+    return ENV_PREFIX + name.upper()
+
+
+def _value_type(annotation: Any) -> Any:
+    """The argparse ``type`` for a field: int / float / str / Path (Optional unwrapped)."""
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType):
+        (annotation,) = [a for a in typing.get_args(annotation) if a is not type(None)]
+    if typing.get_origin(annotation) is Literal:
+        return str
+    return annotation if annotation in (int, float, Path) else str
+
+
+_METAVARS = {int: "N", float: "X", Path: "PATH"}
+
+
+def add_arguments(
+    parser: argparse.ArgumentParser, names: list[str], aliases: dict[str, str] | None = None
+) -> None:
+    """A ``--name`` flag for each settings field in ``names``; ``aliases`` maps a field to a second
+    spelling (e.g. ``encoder_port`` -> ``--port``). Help shows the env name and the current value."""
+    current = get_settings()
+    group = parser.add_argument_group("settings (flag or environment variable)")
+    for name in names:
+        field = Settings.model_fields[name]
+        spellings = [flag(name)] + ([aliases[name]] if aliases and name in aliases else [])
+        value = getattr(current, name)
+        help_text = f"{field.description} (env {env_name(name)}; now: {'unset' if value is None else value})"
+        if field.annotation is bool:
+            group.add_argument(
+                *spellings,
+                dest=name,
+                action=argparse.BooleanOptionalAction,
+                default=argparse.SUPPRESS,
+                help=help_text,
+            )
+            continue
+        choices = (
+            typing.get_args(field.annotation) if typing.get_origin(field.annotation) is Literal else None
+        )
+        group.add_argument(
+            *spellings,
+            dest=name,
+            type=_value_type(field.annotation),
+            choices=choices,
+            default=argparse.SUPPRESS,
+            help=help_text,
+            metavar=None if choices else _METAVARS.get(_value_type(field.annotation), "VALUE"),
+        )
+
+
+def from_args(args: argparse.Namespace, **overrides: Any) -> Settings:
+    """The environment's settings with every settings flag given in ``args`` (and ``overrides``)."""
+    given = {name: value for name, value in vars(args).items() if name in Settings.model_fields}
+    try:
+        # Keyword arguments take precedence over the environment and are validated like it.
+        return Settings(**{**given, **overrides})
+    except ValidationError as e:
+        problems = "; ".join(
+            f"{flag(str(err['loc'][0]))} / {env_name(str(err['loc'][0]))}: {err['msg']}" for err in e.errors()
+        )
+        raise InvalidInput(f"invalid setting: {problems}") from e

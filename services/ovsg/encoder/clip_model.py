@@ -7,7 +7,6 @@ image: crops already arrive at the model's input size, so only the normalisation
 from __future__ import annotations
 
 import logging
-import os
 import threading
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -22,20 +21,6 @@ from ..common.interfaces import ModelInfo
 log = logging.getLogger(__name__)
 
 DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16, "fp16": torch.float16}
-
-
-def configure_threads(num_threads: int | None) -> None:
-    """One intra-op pool: ``num_threads``, else OMP_NUM_THREADS, else every CPU we may run on.
-
-    Parallelism across requests comes from batching, so one inter-op thread is enough.
-    """
-    from_env = os.environ.get("OMP_NUM_THREADS", "")
-    default = int(from_env) if from_env.isdigit() and int(from_env) > 0 else len(os.sched_getaffinity(0))
-    torch.set_num_threads(num_threads or default)
-    try:
-        torch.set_num_interop_threads(1)
-    except RuntimeError:  # allowed only before the first parallel op; keep what is set
-        log.debug("torch inter-op threads already fixed at %d", torch.get_num_interop_threads())
 
 
 def resolve_device(device: str) -> torch.device:

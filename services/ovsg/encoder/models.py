@@ -136,15 +136,11 @@ def fetch_weights(name: str) -> str:
     raise ModelUnavailable(f"could not download {name}: {'; '.join(errors)}")
 
 
-def _build_clip(
-    name: str, spec: ModelSpec, device: str, precision: str, num_threads: int | None
-) -> EncoderModel:
+def _build_clip(name: str, spec: ModelSpec, device: str, precision: str) -> EncoderModel:
     import open_clip
     import torch
 
-    from .clip_model import ClipModel, configure_threads, resolve_device, resolve_precision
-
-    configure_threads(num_threads)
+    from .clip_model import ClipModel, resolve_device, resolve_precision
 
     config = open_clip.get_model_config(spec.arch)
     if config is None:
@@ -177,16 +173,14 @@ def _build_clip(
     return ClipModel(name, model, tokenizer, int(config["embed_dim"]), torch_device, resolved_precision)
 
 
-def load_model(
-    name: str, device: str = "auto", precision: str = "auto", num_threads: int | None = None
-) -> EncoderModel:
+def load_model(name: str, device: str = "auto", precision: str = "auto") -> EncoderModel:
     """Load ``name``; raises ModelUnavailable with what to set when it cannot.
 
-    ``num_threads``: torch intra-op threads (default: OMP_NUM_THREADS, else every usable CPU).
+    torch's thread pool is the process's (``ovsg.runtime``).
     """
     spec = parse_model_name(name)
     if spec.kind == "probe":
         from .probe import ProbeColorModel
 
         return ProbeColorModel()
-    return _build_clip(name, spec, device, precision, num_threads)
+    return _build_clip(name, spec, device, precision)

@@ -3,21 +3,19 @@
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
 
 import grpc
 import numpy as np
-from grpc_health.v1 import health
 
 from ..common import grpc_util
 from ..common.errors import InvalidInput
+from ..common.limits import check_texts
 from ..v1 import common_pb2, encoder_pb2, encoder_pb2_grpc
 from .service import EncoderService
 
 log = logging.getLogger(__name__)
 
 SERVICE_NAME = encoder_pb2.DESCRIPTOR.services_by_name["Encoder"].full_name
-MAX_TEXTS_PER_REQUEST = 4096
 # Handler threads block on their batch's future; enough of them lets many callers share one batch.
 HANDLER_THREADS = 64
 
@@ -49,9 +47,7 @@ class EncoderServicer(encoder_pb2_grpc.EncoderServicer):
     def EncodeTexts(
         self, request: encoder_pb2.EncodeTextsRequest, context: grpc.ServicerContext
     ) -> common_pb2.Matrix:
-        if len(request.texts) > MAX_TEXTS_PER_REQUEST:
-            raise InvalidInput(f"at most {MAX_TEXTS_PER_REQUEST} texts per request, got {len(request.texts)}")
-        return grpc_util.to_matrix(self._service.encode_texts(list(request.texts)))
+        return grpc_util.to_matrix(self._service.encode_texts(check_texts(request.texts)))
 
     @grpc_util.map_errors
     def GetModelInfo(
@@ -68,30 +64,14 @@ class EncoderServicer(encoder_pb2_grpc.EncoderServicer):
         )
 
 
-def _build(service: EncoderService, address: str) -> tuple[grpc.Server, int, health.HealthServicer]:
-    servicer = EncoderServicer(service)
-    return grpc_util.create_server(
-        address,
-        lambda s: encoder_pb2_grpc.add_EncoderServicer_to_server(servicer, s),
-        [SERVICE_NAME],
-        max_workers=HANDLER_THREADS,
+def binding(service: EncoderService) -> grpc_util.ServiceBinding:
+    return grpc_util.ServiceBinding(
+        encoder_pb2_grpc.add_EncoderServicer_to_server, EncoderServicer(service), SERVICE_NAME
     )
 
 
-def create_server(service: EncoderService, address: str) -> tuple[grpc.Server, int]:
-    """Build (not start) the encoder server on ``address`` ("host:0" picks a free port)."""
-    server, port, _health = _build(service, address)
-    return server, port
-
-
-def serve(
-    service: EncoderService,
-    address: str,
-    grace_s: float = 10.0,
-    on_started: Callable[[int], None] | None = None,
-) -> None:
-    """Serve until SIGTERM/SIGINT, then stop taking calls and let running ones finish (``grace_s``)."""
-    server, port, health_servicer = _build(service, address)
-    name = f"encoder {service.info().name}"
-    grpc_util.serve_until_signal(server, health_servicer, name, port, grace_s, on_started)
-    service.close()
+def create_server(service: EncoderService, address: str) -> grpc_util.GrpcServer:
+    """The encoder server (not started) on ``address`` ("host:0" picks a free port)."""
+    return grpc_util.build_server(
+        address, [binding(service)], f"encoder {service.info().name}", max_workers=HANDLER_THREADS
+    )

@@ -20,8 +20,6 @@ from .text_cache import TextEmbeddingCache
 
 log = logging.getLogger(__name__)
 
-MAX_TEXT_CHARS = 4096
-
 
 class EncoderService:
     """Implements ``ovsg.common.interfaces.EncoderAPI``; safe to call from many threads at once.
@@ -40,11 +38,10 @@ class EncoderService:
         max_queue: int = 4096,
         *,
         precision: str = "auto",
-        num_threads: int | None = None,
         text_cache_size: int = 4096,
         redis_url: str | None = None,
     ):
-        self._model = load_model(model_name, device=device, precision=precision, num_threads=num_threads)
+        self._model = load_model(model_name, device=device, precision=precision)
         self._info = self._model.info()
         self.max_batch = max_batch
         self._images: Batcher[np.ndarray, np.ndarray] = Batcher(
@@ -72,13 +69,9 @@ class EncoderService:
         return self._gather(self._images, chunks)
 
     def encode_texts(self, texts: Sequence[str]) -> np.ndarray:
-        if isinstance(texts, str):
-            raise InvalidInput("texts must be a list of strings, not one string")
+        if isinstance(texts, str):  # a programming error, not a request (edges check requests)
+            raise TypeError("texts must be a list of strings, not one string")
         texts = list(texts)
-        if not all(isinstance(t, str) for t in texts):
-            raise InvalidInput("texts must be strings")
-        if any(len(t) > MAX_TEXT_CHARS for t in texts):
-            raise InvalidInput(f"a text is longer than {MAX_TEXT_CHARS} characters")
         known = self._text_cache.get_many(texts)
         missing = list(dict.fromkeys(t for t in texts if t not in known))
         if missing:

@@ -8,7 +8,7 @@ import json
 import sys
 from pathlib import Path
 
-from ..common.settings import get_settings
+from ..common import settings as settings_module
 from . import study_cli
 
 # The label list each protocol is scored with unless --labels says otherwise: the paper labels its
@@ -23,7 +23,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         description=__doc__,
     )
     parser.add_argument("scene_id")
-    parser.add_argument("--server", default="http://127.0.0.1:8000", help="base URL of the REST API")
     parser.add_argument("--gt", required=True, type=Path, help="the scene's Replica habitat folder")
     parser.add_argument("--protocol", default="paper", choices=list(DEFAULT_LABELS))
     parser.add_argument(
@@ -33,7 +32,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
         "@replica otherwise)",
     )
     parser.add_argument("--json", dest="json_out", type=Path, default=None, help="write all scores here")
-    parser.add_argument("--api-key", default=None, help="X-API-Key (default: the first of OVSG_API_KEYS)")
+    settings_module.add_arguments(parser, ["server", "api_key"])
     parser.add_argument("--timeout", type=float, default=300.0, help="HTTP timeout in seconds")
     parser.set_defaults(func=run)
     study_cli.add_parser(subparsers)
@@ -57,11 +56,11 @@ def run(args: argparse.Namespace) -> int:
     from .replica_gt import load_replica_gt
 
     labels = parse_labels(args.labels or DEFAULT_LABELS[args.protocol])
-    api_key = args.api_key or next(iter(sorted(get_settings().api_key_set)), None)
-    headers = {"X-API-Key": api_key} if api_key else {}
+    settings = settings_module.from_args(args)
+    headers = {"X-API-Key": settings.api_key} if settings.api_key else {}
     try:
         gt = load_replica_gt(args.gt)
-        with httpx.Client(base_url=args.server, headers=headers, timeout=args.timeout) as http:
+        with httpx.Client(base_url=settings.server, headers=headers, timeout=args.timeout) as http:
             cloud = http.get(f"/v1/scenes/{args.scene_id}/pointcloud.ply")
             cloud.raise_for_status()
             answer = http.post(f"/v1/scenes/{args.scene_id}/label", json={"labels": labels})

@@ -11,8 +11,8 @@ import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from ..common import settings as settings_module
 from ..common.errors import OvsgError
-from ..common.settings import get_settings
 
 if TYPE_CHECKING:
     from .study import StudyScores
@@ -31,8 +31,6 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
         "dataset", type=Path, help="a dataset folder or an archive of one (.zip, .tar, .tar.gz)"
     )
     parser.add_argument("--gt", required=True, type=Path, help="the scene's Replica habitat folder")
-    parser.add_argument("--model", default=None, help="encoder model (default: OVSG_MODEL)")
-    parser.add_argument("--device", default=None, help="torch device: auto, cpu, cuda (default: OVSG_DEVICE)")
     parser.add_argument("--format", default=None, help="input layout (default: detected)")
     parser.add_argument(
         "--labels",
@@ -56,6 +54,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
         "studies)",
     )
     parser.add_argument("--json", dest="json_out", type=Path, default=None, help="write all results here")
+    settings_module.add_arguments(
+        parser, ["model", "device", "precision", "torch_threads", "max_upload_mb", "log_level"]
+    )
     parser.set_defaults(func=run)
 
 
@@ -131,17 +132,18 @@ def _prompt_lists(args: argparse.Namespace, model: str) -> tuple[list[str], list
 def _run(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from .. import runtime, wiring
     from ..common.prompts import prompt_text
     from ..core.archive import extract_archive
     from ..core.datasets import open_dataset
     from ..core.entropy import l2_normalise
-    from ..encoder.service import EncoderService
     from .replica_gt import load_replica_gt
     from .study import PromptEmbeddings, classification_study, object_gt_classes
     from .views import build_objects, encode_views
 
-    settings = get_settings()
-    model = args.model or settings.model
+    settings = settings_module.from_args(args)
+    runtime.configure(runtime.Role.tool, settings)
+    model = settings.model
     labels, entropy = _prompt_lists(args, model)
     params = _parse_params(args.params)
     scales = _crop_scales(args.crop_scales, params.crop_scale)
@@ -151,7 +153,7 @@ def _run(args: argparse.Namespace) -> int:
 
     # The model first: a missing checkpoint should not wait for fusion and segmentation.
     with (
-        EncoderService(model, device=args.device or settings.device) as encoder,
+        wiring.encoder_service(settings) as encoder,
         tempfile.TemporaryDirectory(prefix="ovsg-study-") as tmp,
     ):
 

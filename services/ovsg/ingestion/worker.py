@@ -15,7 +15,7 @@ from pathlib import Path
 
 from prometheus_client import Counter, Gauge, Histogram
 
-from ..common.errors import Overloaded, OvsgError, Unavailable
+from ..common.errors import OvsgError
 from ..common.jobs import Delivery, JobQueue
 from ..common.schemas import IngestJob, SceneStatus
 from ..common.store import Store
@@ -29,8 +29,6 @@ SCENE_SECONDS = Histogram(
 )
 BUSY = Gauge("ovsg_ingestion_busy", "1 while a scene is being processed")
 
-MAX_ATTEMPTS = 3
-
 
 class IngestionWorker:
     def __init__(
@@ -40,10 +38,12 @@ class IngestionWorker:
         pipeline: ScenePipeline,
         consumer: str | None = None,
         heartbeat_s: float = 30.0,
+        max_attempts: int = 3,
     ):
         self.store, self.jobs, self.pipeline = store, jobs, pipeline
         self.consumer = consumer or f"ingestion-{os.uname().nodename}-{os.getpid()}"
         self.heartbeat_s = heartbeat_s
+        self.max_attempts = max_attempts
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
@@ -89,10 +89,11 @@ class IngestionWorker:
         started = time.perf_counter()
         try:
             stats = self.pipeline.run(job.scene_id, Path(job.upload_path), record.format, record.params)
-        except (Unavailable, Overloaded) as e:
-            self._retry_or_fail(delivery, e)
         except OvsgError as e:
-            self._fail(job, e.message)
+            if e.transient:  # another service is down or busy: try the scene again later
+                self._retry_or_fail(delivery, e)
+            else:
+                self._fail(job, e.message)
         except Exception as e:  # a bug or an unreadable input we did not anticipate
             log.exception("scene %s failed", job.scene_id)
             self._fail(job, f"internal error: {type(e).__name__}: {e}")
@@ -129,8 +130,8 @@ class IngestionWorker:
 
     def _retry_or_fail(self, delivery: Delivery, err: OvsgError) -> None:
         job = delivery.job
-        if job.attempt + 1 >= MAX_ATTEMPTS:
-            self._fail(job, f"gave up after {MAX_ATTEMPTS} attempts: {err.message}")
+        if job.attempt + 1 >= self.max_attempts:
+            self._fail(job, f"gave up after {self.max_attempts} attempts: {err.message}")
             return
         log.warning("scene %s: %s; retrying (attempt %d)", job.scene_id, err.message, job.attempt + 2)
         self.store.delete_artifacts(job.scene_id)

@@ -28,7 +28,7 @@ def create_app(
     """The FastAPI app; the caller owns (and closes) store, jobs and encoder.
 
     Pass ``searcher`` to share one scene cache with the gRPC server of the same process. The
-    process should run single-threaded BLAS (``ovsg.common.threads.configure_threads``): queries
+    process should run single-threaded BLAS (``ovsg.runtime``): queries
     are small matrix products served many at a time.
     """
     (settings.data_dir / "uploads").mkdir(parents=True, exist_ok=True)

@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import grpc
 
-from ..common.grpc_util import create_server as create_grpc_server
-from ..common.grpc_util import map_errors
+from ..common.grpc_util import GrpcServer, ServiceBinding, build_server, map_errors
+from ..common.limits import DEFAULT_TOP_K, check_text, check_top_k
 from ..v1 import query_pb2, query_pb2_grpc
 from .metrics import SEARCH_SECONDS
-from .models import DEFAULT_TOP_K
 from .search import Hit, Searcher
 
 SERVICE_NAME = "ovsg.v1.Query"
@@ -36,15 +35,15 @@ class QueryServicer(query_pb2_grpc.QueryServicer):
         self, request: query_pb2.SearchRequest, context: grpc.ServicerContext
     ) -> query_pb2.SearchReply:
         with SEARCH_SECONDS.labels("grpc").time():
-            hits = self.searcher.search(request.scene_id, request.text, request.top_k or DEFAULT_TOP_K)
+            text, top_k = check_text(request.text), check_top_k(request.top_k or DEFAULT_TOP_K)
+            hits = self.searcher.search(request.scene_id, text, top_k)
         return query_pb2.SearchReply(results=[_to_proto(hit) for hit in hits])
 
 
-def create_server(searcher: Searcher, address: str = "[::]:50053") -> tuple[grpc.Server, int]:
-    """Build (not start) the server with the standard health check; port 0 picks a free port."""
-    server, port, _health = create_grpc_server(
-        address,
-        lambda s: query_pb2_grpc.add_QueryServicer_to_server(QueryServicer(searcher), s),
-        [SERVICE_NAME],
-    )
-    return server, port
+def binding(searcher: Searcher) -> ServiceBinding:
+    return ServiceBinding(query_pb2_grpc.add_QueryServicer_to_server, QueryServicer(searcher), SERVICE_NAME)
+
+
+def create_server(searcher: Searcher, address: str) -> GrpcServer:
+    """The Query server (not started) on ``address``; port 0 picks a free port."""
+    return build_server(address, [binding(searcher)], "query")

@@ -4,12 +4,8 @@ from __future__ import annotations
 
 from pydantic import BaseModel, Field, field_validator
 
+from ..common.limits import DEFAULT_TOP_K, MAX_LABELS, MAX_TEXT_CHARS, MAX_TOP_K
 from ..common.schemas import ObjectNode, SceneStatus
-
-DEFAULT_TOP_K = 5
-MAX_TOP_K = 1000
-MAX_TEXT_CHARS = 2000
-MAX_LABELS = 10_000
 
 
 def _non_blank(text: str) -> str:

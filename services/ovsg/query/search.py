@@ -7,11 +7,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..common.errors import Conflict, InvalidInput
+from ..common.errors import Conflict
 from ..common.interfaces import EncoderAPI
+from ..common.limits import DEFAULT_TOP_K, check_labels
 from ..common.prompts import prompt_text, resolve_prompts
 from ..common.schemas import ObjectNode
-from .models import DEFAULT_TOP_K, MAX_LABELS, MAX_TEXT_CHARS, MAX_TOP_K
 from .scene_cache import LoadedScene, SceneCache
 
 
@@ -47,12 +47,7 @@ class Searcher:
         self.encoder = encoder
 
     def search(self, scene_id: str, text: str, top_k: int = DEFAULT_TOP_K) -> list[Hit]:
-        if not text.strip():
-            raise InvalidInput("text must not be empty")
-        if len(text) > MAX_TEXT_CHARS:
-            raise InvalidInput(f"text is longer than {MAX_TEXT_CHARS} characters")
-        if not 1 <= top_k <= MAX_TOP_K:
-            raise InvalidInput(f"top_k must be between 1 and {MAX_TOP_K}, got {top_k}")
+        """``text`` and ``top_k`` were checked at the edge (common.limits)."""
         scene = self.cache.get(scene_id)
         if not scene.objects:
             return []
@@ -62,11 +57,8 @@ class Searcher:
     def label(self, scene_id: str, labels: Sequence[str]) -> dict[int, tuple[str, float]]:
         """object id -> (label, cosine) of the best of ``labels`` ('@name' lists are expanded,
         built-in or registered in the store)."""
-        candidates = resolve_prompts(labels, self.cache.store.get_prompt_list)
-        if not candidates:
-            raise InvalidInput("labels must contain at least one non-empty label")
-        if len(candidates) > MAX_LABELS:
-            raise InvalidInput(f"at most {MAX_LABELS} labels, got {len(candidates)}")
+        # '@name' entries expand only here, so the expanded list is checked here.
+        candidates = check_labels(resolve_prompts(labels, self.cache.store.get_prompt_list))
         scene = self.cache.get(scene_id)
         if not scene.objects:
             return {}

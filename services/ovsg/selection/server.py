@@ -5,19 +5,14 @@ from __future__ import annotations
 import logging
 
 import grpc
-from grpc_health.v1.health import HealthServicer
 
-from ..common.grpc_util import create_server as create_grpc_server
-from ..common.grpc_util import from_matrix, map_errors, serve_until_signal
-from ..common.interfaces import EncoderAPI
-from ..common.prompts import DEFAULT_TEMPLATE
+from ..common.grpc_util import GrpcServer, ServiceBinding, build_server, from_matrix, map_errors
 from ..common.selection_client import (
     SERVICE_NAME,
     geometry_from_proto,
     selected_to_proto,
     view_from_proto,
 )
-from ..common.store import Store
 from ..v1 import selection_pb2, selection_pb2_grpc
 from .service import SelectionService
 
@@ -52,27 +47,12 @@ class SelectionServicer(selection_pb2_grpc.SelectionServicer):
         return selection_pb2.DropSceneReply(existed=self.service.drop_scene(request.scene_id))
 
 
-def _build(service: SelectionService, address: str) -> tuple[grpc.Server, int, HealthServicer]:
-    servicer = SelectionServicer(service)
-    return create_grpc_server(
-        address, lambda s: selection_pb2_grpc.add_SelectionServicer_to_server(servicer, s), [SERVICE_NAME]
+def binding(service: SelectionService) -> ServiceBinding:
+    return ServiceBinding(
+        selection_pb2_grpc.add_SelectionServicer_to_server, SelectionServicer(service), SERVICE_NAME
     )
 
 
-def create_server(service: SelectionService, address: str) -> tuple[grpc.Server, int]:
-    """A server (not started) bound to ``address``; port 0 picks a free port, returned."""
-    server, port, _health = _build(service, address)
-    return server, port
-
-
-def serve(
-    store: Store,
-    encoder: EncoderAPI,
-    address: str,
-    prompt_template: str = DEFAULT_TEMPLATE,
-    grace_s: float = 10.0,
-) -> None:
-    """Serve until SIGTERM/SIGINT, then stop taking calls and let running ones finish (``grace_s``)."""
-    service = SelectionService(store, encoder, prompt_template=prompt_template)
-    server, port, health_servicer = _build(service, address)
-    serve_until_signal(server, health_servicer, "selection", port, grace_s)
+def create_server(service: SelectionService, address: str) -> GrpcServer:
+    """The selection server (not started) on ``address``; port 0 picks a free port."""
+    return build_server(address, [binding(service)], "selection")

@@ -7,10 +7,11 @@ from __future__ import annotations
 from fastapi import APIRouter, Response
 
 from ...common import keys
-from ...common.errors import Conflict, InvalidInput, NotFound
+from ...common.errors import Conflict, NotFound
+from ...common.limits import check_labels
 from ...common.prompts import named_prompt_list, prompt_list_names, resolve_prompts
 from ..deps import Context
-from ..models import MAX_LABELS, MAX_TEXT_CHARS, PromptList, PromptListIn, PromptListNames
+from ..models import PromptList, PromptListIn, PromptListNames
 
 router = APIRouter(prefix="/v1/prompt-lists", tags=["prompt lists"])
 
@@ -21,13 +22,7 @@ def create_prompt_list(body: PromptListIn, response: Response, ctx: Context) -> 
     name = keys.check_prompt_list_name(body.name)
     if name in prompt_list_names():
         raise Conflict(f"@{name} is a built-in prompt list")
-    labels = resolve_prompts(body.labels, ctx.store.get_prompt_list)
-    if not labels:
-        raise InvalidInput("labels must contain at least one non-empty label")
-    if len(labels) > MAX_LABELS:
-        raise InvalidInput(f"at most {MAX_LABELS} labels, got {len(labels)}")
-    if any(len(label) > MAX_TEXT_CHARS for label in labels):
-        raise InvalidInput(f"a label is longer than {MAX_TEXT_CHARS} characters")
+    labels = check_labels(resolve_prompts(body.labels, ctx.store.get_prompt_list))
     if not ctx.store.create_prompt_list(name, labels):
         raise Conflict(f"prompt list @{name} already exists; delete it first to replace it")
     response.headers["Location"] = f"/v1/prompt-lists/{name}"

@@ -1,20 +1,22 @@
-"""The ``ovsg`` command. Each service registers its own subcommands; handlers import their
-heavy dependencies lazily so that client commands (`ovsg ask`) start fast."""
+"""The ``ovsg`` command. One module per command group registers its subcommands; handlers import
+their heavy dependencies lazily so that client commands (``ovsg ask``) start fast.
+
+Service commands read every knob from ``ovsg.common.settings.Settings`` (env ``OVSG_*`` or the
+flag of the same name) and build their process through ``ovsg.wiring``.
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
-from . import __version__, client_cli, embedded, healthcheck, segment_cli
-from .encoder import cli as encoder_cli
-from .evaluation import cli as evaluation_cli
-from .ingestion import cli as ingestion_cli
-from .query import cli as query_cli
-from .selection import cli as selection_cli
+from .. import __version__
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from ..evaluation import cli as evaluation
+    from . import client, encoder, health, ingestion, query, segment, selection, serve
+
     parser = argparse.ArgumentParser(
         prog="ovsg",
         description="Open-vocabulary 3D scene graphs as a service: upload RGB-D frames with poses, ask "
@@ -22,23 +24,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"ovsg {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in (
-        embedded,
-        client_cli,
-        query_cli,
-        ingestion_cli,
-        encoder_cli,
-        selection_cli,
-        segment_cli,
-        evaluation_cli,
-        healthcheck,
-    ):
+    for module in (serve, client, query, ingestion, encoder, selection, segment, evaluation, health):
         module.register(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .common.errors import OvsgError
+    from ..common.errors import OvsgError
 
     args = build_parser().parse_args(argv)
     try:

@@ -1,20 +1,21 @@
 """``ovsg upload`` and ``ovsg ask``: the REST API from a shell, through the ``ovsg_client`` package.
 
 The server is --server, else OVSG_SERVER, else http://127.0.0.1:8000; the API key is --api-key,
-else OVSG_API_KEY. Progress goes to stderr, results to stdout.
+else OVSG_API_KEY (settings ``server`` and ``api_key``). Progress goes to stderr, results to stdout.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from collections.abc import Sequence
 from typing import Any, TextIO
 
-DEFAULT_SERVER = "http://127.0.0.1:8000"
+from ..common import settings as settings_module
+
 BAR_WIDTH = 30
+CLIENT_SETTINGS = ["server", "api_key"]
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -48,12 +49,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
 
 
 def _add_server_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--server", default=os.environ.get("OVSG_SERVER", DEFAULT_SERVER), help="base URL (env OVSG_SERVER)"
-    )
-    parser.add_argument(
-        "--api-key", default=os.environ.get("OVSG_API_KEY"), help="X-API-Key (env OVSG_API_KEY)"
-    )
+    settings_module.add_arguments(parser, CLIENT_SETTINGS)
 
 
 def format_progress(scene: dict[str, Any], width: int = BAR_WIDTH) -> str:
@@ -109,13 +105,14 @@ def format_results(results: Sequence[dict[str, Any]]) -> str:
 def run_upload(args: argparse.Namespace) -> int:
     from ovsg_client import OvsgClient, OvsgClientError
 
+    settings = settings_module.from_args(args)
     try:
         params = json.loads(args.params) if args.params is not None else None
     except json.JSONDecodeError as e:
         print(f"error: --params is not valid JSON: {e}", file=sys.stderr)
         return 2
     try:
-        with OvsgClient(args.server, api_key=args.api_key) as client:
+        with OvsgClient(settings.server, api_key=settings.api_key) as client:
             accepted = client.upload(args.path, name=args.name, format=args.format, params=params)
             print(accepted["id"], flush=True)
             if not args.wait:
@@ -135,8 +132,9 @@ def run_upload(args: argparse.Namespace) -> int:
 def run_ask(args: argparse.Namespace) -> int:
     from ovsg_client import OvsgClient, OvsgClientError
 
+    settings = settings_module.from_args(args)
     try:
-        with OvsgClient(args.server, api_key=args.api_key) as client:
+        with OvsgClient(settings.server, api_key=settings.api_key) as client:
             results = client.query(args.scene, args.text, top_k=args.top_k)["results"]
     except OvsgClientError as e:
         print(f"error: {e}", file=sys.stderr)

@@ -31,7 +31,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
     import open3d as o3d
 
-    from .core.segmentation import segment_points, warm_up
+    from ..core.segmentation import segment_points, warm_up
 
     path = Path(args.cloud)
     if not path.is_file():
@@ -73,7 +73,7 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-if __name__ == "__main__":  # `python -m ovsg.segment_cli ...`, used by bench/segmentation.py
+if __name__ == "__main__":  # `python -m ovsg.cli.segment ...`, used by bench/segmentation.py
     parser = argparse.ArgumentParser(prog="ovsg")
     register(parser.add_subparsers(dest="command", required=True))
     sys.exit(run(parser.parse_args(["segment", *sys.argv[1:]])))

@@ -1,0 +1,270 @@
+"""Every part of every ovsg process, built from ``Settings``: the one place services are put together.
+
+The CLI's commands, ``ovsg serve``, the tests and the benchmarks build through these functions, so a
+knob is read in one place and a constructor argument cannot be forgotten in one entry point only.
+Each ``build_*`` returns the parts of one process with a ``close()`` that releases them in order.
+Service modules are imported inside the functions: a process loads only its own role's stack (the
+query and selection roles never import torch or numba).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+from .common.encoder_client import EncoderClient
+from .common.grpc_util import GrpcServer, grpc_address
+from .common.interfaces import EncoderAPI, SelectionAPI
+from .common.jobs import JobQueue, LocalJobQueue, RedisJobQueue
+from .common.schemas import IngestJob, SceneStatus
+from .common.selection_client import SelectionClient
+from .common.settings import Settings
+from .common.store import LocalStore, RedisStore, Store
+from .common.uploads import upload_path
+
+if TYPE_CHECKING:
+    from fastapi import FastAPI
+
+    from .encoder.service import EncoderService
+    from .ingestion.pipeline import ScenePipeline
+    from .ingestion.worker import IngestionWorker
+    from .query.search import Searcher
+    from .selection.service import SelectionService
+
+log = logging.getLogger(__name__)
+
+
+# --- parts --------------------------------------------------------------------------------------------
+def redis_store(settings: Settings) -> RedisStore:
+    return RedisStore(settings.redis_url)
+
+
+def local_store(settings: Settings) -> LocalStore:
+    return LocalStore(settings.data_dir / "store")
+
+
+def redis_jobs(settings: Settings) -> RedisJobQueue:
+    return RedisJobQueue(settings.redis_url, reclaim_idle_ms=int(settings.job_reclaim_s * 1000))
+
+
+def encoder_service(settings: Settings) -> EncoderService:
+    from .encoder.service import EncoderService
+
+    return EncoderService(
+        settings.model,
+        device=settings.device,
+        max_batch=settings.encoder_max_batch,
+        max_wait_ms=settings.encoder_max_wait_ms,
+        max_queue=settings.encoder_max_queue,
+        precision=settings.precision,
+        text_cache_size=settings.text_cache_size,
+        redis_url=settings.redis_url if settings.text_cache_shared else None,
+    )
+
+
+def encoder_client(settings: Settings) -> EncoderClient:
+    return EncoderClient(
+        settings.encoder_addr,
+        timeout_s=settings.grpc_timeout_s,
+        crops_per_request=settings.encode_batch,
+        max_in_flight=settings.encode_in_flight,
+    )
+
+
+def selection_client(settings: Settings) -> SelectionClient:
+    return SelectionClient(settings.selection_addr, timeout_s=settings.grpc_timeout_s)
+
+
+def selection_service(settings: Settings, store: Store, encoder: EncoderAPI) -> SelectionService:
+    from .selection.service import SelectionService
+
+    # The default prompt lists follow the model the encoder actually runs (its info()), not a setting.
+    return SelectionService(
+        store,
+        encoder,
+        prompt_template=settings.prompt_template,
+        idle_scene_ttl_s=settings.selection_idle_s,
+    )
+
+
+def pipeline(settings: Settings, store: Store, encoder: EncoderAPI, selection: SelectionAPI) -> ScenePipeline:
+    from .ingestion.pipeline import PipelineConfig, ScenePipeline
+
+    return ScenePipeline(
+        store,
+        encoder,
+        selection,
+        scratch_dir=settings.data_dir / "scratch",
+        max_unpacked_bytes=settings.max_unpacked_bytes,
+        config=PipelineConfig(encode_batch=settings.encode_batch, max_in_flight=settings.encode_in_flight),
+    )
+
+
+def worker(
+    settings: Settings, store: Store, jobs: JobQueue, scene_pipeline: ScenePipeline
+) -> IngestionWorker:
+    from .ingestion.worker import IngestionWorker
+
+    return IngestionWorker(
+        store,
+        jobs,
+        scene_pipeline,
+        consumer=settings.consumer,
+        heartbeat_s=settings.job_heartbeat_s,
+        max_attempts=settings.job_max_attempts,
+    )
+
+
+def searcher(settings: Settings, store: Store, encoder: EncoderAPI) -> Searcher:
+    from .query.scene_cache import SceneCache
+    from .query.search import Searcher
+
+    return Searcher(SceneCache(store, max_scenes=settings.scene_cache_size), encoder)
+
+
+def query_app(
+    settings: Settings, store: Store, jobs: JobQueue, encoder: EncoderAPI, shared_searcher: Searcher
+) -> FastAPI:
+    from .query.app import create_app
+
+    return create_app(store, jobs, encoder, settings, searcher=shared_searcher)
+
+
+# --- processes -----------------------------------------------------------------------------------------
+@dataclass
+class Process:
+    """The parts of one process; ``close()`` runs the closers last-built first."""
+
+    closers: list[Callable[[], Any]] = field(default_factory=list)
+
+    def close(self) -> None:
+        for close in reversed(self.closers):
+            try:
+                close()
+            except Exception:  # keep closing the rest
+                log.warning("error while closing", exc_info=True)
+        self.closers.clear()
+
+
+@dataclass
+class EncoderProcess(Process):
+    service: EncoderService | None = None
+    server: GrpcServer | None = None
+
+
+def build_encoder(settings: Settings) -> EncoderProcess:
+    """``ovsg encoder``: the model behind its gRPC server (not started)."""
+    from .encoder.server import create_server
+
+    proc = EncoderProcess()
+    proc.service = encoder_service(settings)
+    proc.closers.append(proc.service.close)
+    proc.server = create_server(proc.service, grpc_address(settings.host, settings.encoder_port))
+    return proc
+
+
+@dataclass
+class SelectionProcess(Process):
+    server: GrpcServer | None = None
+
+
+def build_selection(settings: Settings) -> SelectionProcess:
+    """``ovsg selection``: selection over Redis and a remote encoder, behind its gRPC server."""
+    from .selection.server import create_server
+
+    proc = SelectionProcess()
+    store = redis_store(settings)
+    proc.closers.append(store.close)
+    encoder = encoder_client(settings)
+    proc.closers.append(encoder.close)
+    service = selection_service(settings, store, encoder)
+    proc.server = create_server(service, grpc_address(settings.host, settings.selection_port))
+    return proc
+
+
+@dataclass
+class IngestionProcess(Process):
+    store: RedisStore | None = None
+    worker: IngestionWorker | None = None
+
+
+def build_ingestion(settings: Settings) -> IngestionProcess:
+    """``ovsg ingestion``: a worker (not started) on the Redis job stream, with remote encoder and
+    selection."""
+    proc = IngestionProcess()
+    proc.store = redis_store(settings)
+    jobs = redis_jobs(settings)
+    encoder = encoder_client(settings)
+    selection = selection_client(settings)
+    proc.closers += [proc.store.close, jobs.close, encoder.close, selection.close]
+    proc.worker = worker(settings, proc.store, jobs, pipeline(settings, proc.store, encoder, selection))
+    return proc
+
+
+@dataclass
+class QueryProcess(Process):
+    app: FastAPI | None = None
+    grpc: GrpcServer | None = None
+
+
+def build_query(settings: Settings) -> QueryProcess:
+    """``ovsg query``: the REST app and the gRPC Query server (not started) over Redis, sharing
+    one scene cache."""
+    from .query.grpc_server import create_server
+
+    proc = QueryProcess()
+    store = redis_store(settings)
+    jobs = redis_jobs(settings)
+    encoder = encoder_client(settings)
+    proc.closers += [store.close, jobs.close, encoder.close]
+    shared = searcher(settings, store, encoder)
+    proc.app = query_app(settings, store, jobs, encoder, shared)
+    proc.grpc = create_server(shared, grpc_address(settings.host, settings.grpc_port))
+    return proc
+
+
+@dataclass
+class EmbeddedSystem(Process):
+    """``ovsg serve``: the four services in one process, in-process calls, a directory store."""
+
+    app: FastAPI | None = None
+    store: LocalStore | None = None
+    jobs: LocalJobQueue | None = None
+    encoder: EncoderService | None = None
+    selection: SelectionService | None = None
+    worker: IngestionWorker | None = None
+
+
+def build_embedded(settings: Settings) -> EmbeddedSystem:
+    """Everything of ``ovsg serve`` with the worker running; ``close()`` stops it."""
+    system = EmbeddedSystem()
+    system.store = local_store(settings)
+    system.jobs = LocalJobQueue()
+    system.encoder = encoder_service(settings)
+    system.closers.append(system.encoder.close)
+    system.selection = selection_service(settings, system.store, system.encoder)
+    scene_pipeline = pipeline(settings, system.store, system.encoder, system.selection)
+    system.worker = worker(settings, system.store, system.jobs, scene_pipeline)
+    _requeue_unfinished(settings, system.store, system.jobs)
+    system.worker.start()
+    system.closers.append(system.worker.stop)
+    shared = searcher(settings, system.store, system.encoder)
+    system.app = query_app(settings, system.store, system.jobs, system.encoder, shared)
+    return system
+
+
+def _requeue_unfinished(settings: Settings, store: Store, jobs: JobQueue) -> None:
+    """The in-memory queue dies with the process: scenes left queued/running by a previous run are
+    queued again if their upload is still there, else marked failed."""
+    for rec in store.list_scenes():
+        if rec.status not in (SceneStatus.queued, SceneStatus.running):
+            continue
+        path = upload_path(settings.data_dir, rec.id)
+        if path.exists():
+            jobs.submit(IngestJob(scene_id=rec.id, upload_path=str(path.absolute())))
+        else:
+            store.update_scene(
+                rec.id, status=SceneStatus.failed, error="server restarted and the upload is gone"
+            )
