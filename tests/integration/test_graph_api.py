@@ -129,8 +129,8 @@ def test_graph_errors(api: Harness) -> None:
 def test_grpc_graph_matches_rest(api: Harness) -> None:
     scene_id = room_scene(api)
     rest = api.http.get(f"/v1/scenes/{scene_id}/graph").json()
-    server, port = create_server(api.app.state.query.searcher, "127.0.0.1:0")
-    server.start()
+    server = create_server(api.app.state.query.searcher, "127.0.0.1:0").start()
+    port = server.port
     try:
         with grpc.insecure_channel(f"127.0.0.1:{port}") as channel:
             stub = query_pb2_grpc.QueryStub(channel)
@@ -139,7 +139,7 @@ def test_grpc_graph_matches_rest(api: Harness) -> None:
                 stub.Graph(query_pb2.GraphRequest(scene_id=uuid.uuid4().hex), timeout=10)
             assert err.value.code() is grpc.StatusCode.NOT_FOUND
     finally:
-        server.stop(None)
+        server.stop(0)
     assert [n.object_id for n in reply.nodes] == [n["id"] for n in rest["nodes"]]
     assert [n.label for n in reply.nodes] == [n["label"] for n in rest["nodes"]]
     assert [(e.source, e.relation, e.target) for e in reply.edges] == [

@@ -19,7 +19,6 @@ from PIL import Image, UnidentifiedImageError
 from ..common.errors import Conflict, InvalidInput
 from ..common.schemas import ObjectNode
 from .graph import load_graph
-from .models import MAX_TEXT_CHARS, MAX_TOP_K
 from .scene_cache import LoadedScene
 from .search import Searcher
 
@@ -38,15 +37,6 @@ class RelatedHit:
     anchor_score: float | None = None
 
 
-def _check(text: str, top_k: int) -> None:
-    if not text.strip():
-        raise InvalidInput("text must not be empty")
-    if len(text) > MAX_TEXT_CHARS:
-        raise InvalidInput(f"text is longer than {MAX_TEXT_CHARS} characters")
-    if not 1 <= top_k <= MAX_TOP_K:
-        raise InvalidInput(f"top_k must be between 1 and {MAX_TOP_K}, got {top_k}")
-
-
 def _scores(scene: LoadedScene, embedding: np.ndarray) -> np.ndarray:
     dim = scene.features.shape[1]
     if embedding.shape[-1] != dim:
@@ -60,9 +50,8 @@ def _scores(scene: LoadedScene, embedding: np.ndarray) -> np.ndarray:
 def related_search(
     searcher: Searcher, scene_id: str, text: str, relation: str, anchor_text: str, top_k: int
 ) -> list[RelatedHit]:
-    """Objects matching ``text`` that are ``relation`` of an anchor, best ``text`` score first."""
-    _check(text, top_k)
-    _check(anchor_text, top_k)
+    """Objects matching ``text`` that are ``relation`` of an anchor, best ``text`` score first.
+    The texts and ``top_k`` were checked at the edge (common.limits)."""
     graph = load_graph(searcher.cache, scene_id)
     scene = graph.scene
     if not scene.objects:
@@ -106,9 +95,7 @@ def _anchors(anchor_scores: np.ndarray) -> set[int]:
 
 
 def image_search(searcher: Searcher, scene_id: str, image: bytes, top_k: int) -> list[RelatedHit]:
-    """The scene's objects ranked by cosine with the image's embedding."""
-    if not 1 <= top_k <= MAX_TOP_K:
-        raise InvalidInput(f"top_k must be between 1 and {MAX_TOP_K}, got {top_k}")
+    """The scene's objects ranked by cosine with the image's embedding (``top_k`` checked at the edge)."""
     scene = searcher.cache.get(scene_id)
     pixels = model_input(image, searcher.encoder.info().input_size)
     if not scene.objects:

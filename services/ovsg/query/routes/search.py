@@ -9,6 +9,7 @@ from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
 
 from ...common.errors import InvalidInput
+from ...common.limits import check_top_k
 from ..deps import Context
 from ..http_errors import describe_validation_errors
 from ..metrics import SEARCH_SECONDS
@@ -119,6 +120,7 @@ async def _image_form(request: Request) -> tuple[bytes, int]:
             top_k = int(top_k_field) if isinstance(top_k_field, str) else DEFAULT_TOP_K
         except ValueError as e:
             raise InvalidInput(f"top_k must be an integer, got {top_k_field!r}") from e
+        check_top_k(top_k)
         image = await upload.read(MAX_IMAGE_BYTES + 1)
         if len(image) > MAX_IMAGE_BYTES:
             raise InvalidInput(f"image is larger than {MAX_IMAGE_BYTES >> 20} MiB")
