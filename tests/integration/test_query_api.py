@@ -638,8 +638,6 @@ def test_cli_upload_wait_and_ask(api: Harness, tmp_path, capsys) -> None:
         "--params",
         '{"stride": 3}',
         "--wait",
-        "--poll",
-        "0.02",
     )
     assert args.func(args) == 0
     worker.join(5)
@@ -647,7 +645,10 @@ def test_cli_upload_wait_and_ask(api: Harness, tmp_path, capsys) -> None:
     scene_id = out.strip()
     api.created.append(scene_id)
     assert api.store.get_scene(scene_id).params.stride == 3
-    assert "mapping" in err and "100.0% ready" in err.splitlines()[-1]
+    # --wait follows the scene's event stream: its current record first, the final one last
+    # (tests/integration/test_scene_events.py checks that every change arrives).
+    lines = err.splitlines()
+    assert len(lines) >= 2 and "100.0% ready" in lines[-1]
 
     args = cli("ask", scene_id, "red", "--top-k", "2", "--server", api.url)
     assert args.func(args) == 0

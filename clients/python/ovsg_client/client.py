@@ -185,6 +185,20 @@ class OvsgClient:
         """Binary PLY bytes: x y z red green blue segment."""
         return self._request("GET", f"/v1/scenes/{scene_id}/pointcloud.ply").content
 
+    # --- prompt lists ---------------------------------------------------------------------------
+    def prompt_lists(self) -> dict[str, list[str]]:
+        """``{"builtin": [...], "registered": [...]}``: list names without the '@'."""
+        return self._json("GET", "/v1/prompt-lists")
+
+    def prompt_list(self, name: str) -> dict[str, Any]:
+        return self._json("GET", f"/v1/prompt-lists/{name}")
+
+    def create_prompt_list(self, name: str, labels: Sequence[str]) -> dict[str, Any]:
+        return self._json("POST", "/v1/prompt-lists", json={"name": name, "labels": list(labels)})
+
+    def delete_prompt_list(self, name: str) -> None:
+        self._request("DELETE", f"/v1/prompt-lists/{name}")
+
     # --- service -----------------------------------------------------------------------------------
     def health(self) -> dict[str, Any]:
         """Liveness (/healthz)."""

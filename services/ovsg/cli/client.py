@@ -1,15 +1,20 @@
-"""``ovsg upload`` and ``ovsg ask``: the REST API from a shell, through the ``ovsg_client`` package.
+"""The REST API from a shell, through the ``ovsg_client`` package: ``ovsg upload``, ``ask``,
+``export``, ``scenes ls|show|rm`` and ``prompt-lists ls|show|add|rm``.
 
-The server is --server, else OVSG_SERVER, else http://127.0.0.1:8000; the API key is --api-key,
-else OVSG_API_KEY (settings ``server`` and ``api_key``). Progress goes to stderr, results to stdout.
+Every one takes the same ``--server`` (env OVSG_SERVER) and ``--api-key`` (env OVSG_API_KEY): the
+settings ``server`` and ``api_key``. Progress and errors go to stderr, results to stdout; ``--json``
+prints the server's answer as it came.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any, TextIO
 
 from ..common import settings as settings_module
@@ -18,34 +23,121 @@ BAR_WIDTH = 30
 CLIENT_SETTINGS = ["server", "api_key"]
 
 
+RELATIONS = {"on": "on", "under": "under", "inside": "inside", "next-to": "next_to", "near": "near"}
+EXPORT_SUFFIXES = {"json": "graph.json", "npz": "npz", "rrd": "rrd"}
+
+
+class _DefaultsShown(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows a flag's default in --help unless there is none to show (None, False)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default in (None, False):
+            return action.help
+        return super()._get_help_string(action)
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    fmt = _DefaultsShown
     upload = subparsers.add_parser(
         "upload",
         help="upload a dataset folder or archive to an ovsg server",
         description="Upload a dataset folder (packed to .tar.gz on the fly) or a .zip/.tar/.tar.gz "
         "archive. Prints the new scene id on stdout.",
+        formatter_class=fmt,
     )
     upload.add_argument("path", help="dataset folder or archive")
-    _add_server_arguments(upload)
     upload.add_argument("--name", default=None, help="scene name (default: the folder or archive name)")
     upload.add_argument("--format", default=None, help="input layout (default: auto-detected)")
     upload.add_argument("--params", default=None, help="scene parameters as JSON, e.g. '{\"stride\": 5}'")
     upload.add_argument(
         "--wait", action="store_true", help="show progress until the scene is ready or failed"
     )
-    upload.add_argument("--poll", type=float, default=0.5, help="seconds between status checks (--wait)")
+    _add_server_arguments(upload)
     upload.set_defaults(func=run_upload)
 
     ask = subparsers.add_parser(
         "ask",
         help="ask a ready scene where something is",
-        description="Rank a ready scene's objects by similarity to a text and print them as a table.",
+        description="Rank a ready scene's objects by similarity to a text (or a picture) and print "
+        'them as a table. Relations: `ovsg ask ID "cup --on table"` or `ovsg ask ID cup --on table`.',
+        formatter_class=fmt,
     )
     ask.add_argument("scene", help="scene id")
-    ask.add_argument("text", help='what to look for, e.g. "a place to sit"')
-    ask.add_argument("--top-k", type=int, default=5, help="how many objects to list (default 5)")
+    ask.add_argument("text", nargs="?", default=None, help='what to look for, e.g. "a place to sit"')
+    relation = ask.add_mutually_exclusive_group()
+    for flag, name in RELATIONS.items():
+        relation.add_argument(
+            f"--{flag}",
+            dest=f"relation_{name}",
+            metavar="TEXT",
+            help=f"only objects {flag.replace('-', ' ')} TEXT",
+        )
+    ask.add_argument("--image", type=Path, default=None, help="a picture to look for instead of text")
+    ask.add_argument("--top-k", type=int, default=5, help="how many objects to list")
+    ask.add_argument("--json", action="store_true", help="print the server's JSON answer")
     _add_server_arguments(ask)
     ask.set_defaults(func=run_ask)
+
+    export = subparsers.add_parser(
+        "export",
+        help="download a scene graph as graph.json, .npz or a rerun recording",
+        description="Write a ready scene's objects, relations, parameters and model to a file "
+        "(formats: docs/exports.md).",
+        formatter_class=fmt,
+    )
+    export.add_argument("scene", help="scene id")
+    export.add_argument("--format", choices=list(EXPORT_SUFFIXES), default="json", help="file format")
+    export.add_argument("--features", action="store_true", help="json: include the features (float16)")
+    export.add_argument(
+        "--out", default=None, help="file to write, - for stdout (default: ID.graph.json, ID.npz, ID.rrd)"
+    )
+    _add_server_arguments(export)
+    export.set_defaults(func=run_export)
+
+    scenes = subparsers.add_parser("scenes", help="list, show and remove scenes", formatter_class=fmt)
+    scene_commands = scenes.add_subparsers(dest="scenes_command", required=True, metavar="ACTION")
+    ls = scene_commands.add_parser("ls", help="list the scenes, oldest first", formatter_class=fmt)
+    ls.add_argument("--json", action="store_true", help="print the server's JSON answer")
+    _add_server_arguments(ls)
+    ls.set_defaults(func=run_scenes_ls)
+    show = scene_commands.add_parser("show", help="one scene's record", formatter_class=fmt)
+    show.add_argument("scene", help="scene id")
+    _add_server_arguments(show)
+    show.set_defaults(func=run_scenes_show)
+    rm = scene_commands.add_parser("rm", help="remove scenes and everything of them", formatter_class=fmt)
+    rm.add_argument("scenes", nargs="+", metavar="scene", help="scene ids")
+    _add_server_arguments(rm)
+    rm.set_defaults(func=run_scenes_rm)
+
+    lists = subparsers.add_parser(
+        "prompt-lists", help="named label lists (@name in scene params)", formatter_class=fmt
+    )
+    list_commands = lists.add_subparsers(dest="lists_command", required=True, metavar="ACTION")
+    lls = list_commands.add_parser(
+        "ls", help="names of the built-in and registered lists", formatter_class=fmt
+    )
+    lls.add_argument("--json", action="store_true", help="print the server's JSON answer")
+    _add_server_arguments(lls)
+    lls.set_defaults(func=run_lists_ls)
+    lshow = list_commands.add_parser("show", help="the labels of a list", formatter_class=fmt)
+    lshow.add_argument("name", help="list name, without the @")
+    _add_server_arguments(lshow)
+    lshow.set_defaults(func=run_lists_show)
+    add = list_commands.add_parser(
+        "add",
+        help="register a list",
+        description="Register a named list of labels; @other entries are expanded now.",
+        formatter_class=fmt,
+    )
+    add.add_argument("name", help="list name, without the @")
+    add.add_argument("labels", nargs="*", help="labels (or --file)")
+    add.add_argument("--file", type=Path, default=None, help="a text file with one label per line")
+    _add_server_arguments(add)
+    add.set_defaults(func=run_lists_add)
+    lrm = list_commands.add_parser("rm", help="remove a registered list", formatter_class=fmt)
+    lrm.add_argument("name", help="list name, without the @")
+    _add_server_arguments(lrm)
+    lrm.set_defaults(func=run_lists_rm)
 
 
 def _add_server_arguments(parser: argparse.ArgumentParser) -> None:
@@ -102,42 +194,198 @@ def format_results(results: Sequence[dict[str, Any]]) -> str:
     )
 
 
-def run_upload(args: argparse.Namespace) -> int:
+def format_related(results: Sequence[dict[str, Any]]) -> str:
+    """Results of a relational query: the table plus the relation and its anchor."""
+    table = format_results(results).splitlines()
+    anchors = ["relation"] + [
+        f"{hit['relation'].replace('_', ' ')} {hit['anchor']['label'] or 'object'} #{hit['anchor']['id']}"
+        for hit in results
+    ]
+    width = max(len(line) for line in table)
+    return "\n".join(f"{line.ljust(width)}  {anchor}" for line, anchor in zip(table, anchors, strict=True))
+
+
+def format_scenes(scenes: Sequence[dict[str, Any]]) -> str:
+    header = ("id", "name", "status", "progress", "objects", "created")
+    rows = [
+        (
+            s["id"],
+            s["name"],
+            s["status"] if s["status"] != "running" else f"running: {s['stage']}",
+            f"{100 * (1.0 if s['status'] == 'ready' else s['progress']):.0f}%",
+            str(s["stats"].get("n_objects", "")),
+            time.strftime("%Y-%m-%d %H:%M", time.localtime(s["created_at"])),
+        )
+        for s in scenes
+    ]
+    widths = [max(len(row[i]) for row in [header, *rows]) for i in range(len(header))]
+    return "\n".join(
+        "  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip()
+        for row in [header, *rows]
+    )
+
+
+def _client_call(args: argparse.Namespace, call: Callable[[Any], int]) -> int:
+    """Run ``call(client)``; a failed request prints ``error: <status> <code>: <message>`` and exits 1."""
     from ovsg_client import OvsgClient, OvsgClientError
 
     settings = settings_module.from_args(args)
+    try:
+        with OvsgClient(settings.server, api_key=settings.api_key) as client:
+            return call(client)
+    except (OvsgClientError, OSError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+
+
+def run_upload(args: argparse.Namespace) -> int:
     try:
         params = json.loads(args.params) if args.params is not None else None
     except json.JSONDecodeError as e:
         print(f"error: --params is not valid JSON: {e}", file=sys.stderr)
         return 2
-    try:
-        with OvsgClient(settings.server, api_key=settings.api_key) as client:
-            accepted = client.upload(args.path, name=args.name, format=args.format, params=params)
-            print(accepted["id"], flush=True)
-            if not args.wait:
-                return 0
-            bar = ProgressBar(sys.stderr)
-            scene = client.wait(accepted["id"], on_progress=bar.update, poll=args.poll)
-            bar.finish()
-    except (OvsgClientError, OSError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
-    if scene["status"] == "failed":
-        print(f"error: ingestion failed: {scene.get('error')}", file=sys.stderr)
-        return 1
-    return 0
+
+    def upload(client: Any) -> int:
+        accepted = client.upload(args.path, name=args.name, format=args.format, params=params)
+        print(accepted["id"], flush=True)
+        if not args.wait:
+            return 0
+        bar = ProgressBar(sys.stderr)
+        scene = None
+        for scene in client.watch(accepted["id"]):  # Server-Sent Events: a line per change
+            bar.update(scene)
+        bar.finish()
+        if scene is not None and scene["status"] == "failed":
+            print(f"error: ingestion failed: {scene.get('error')}", file=sys.stderr)
+            return 1
+        return 0
+
+    return _client_call(args, upload)
+
+
+def parse_query(args: argparse.Namespace) -> tuple[str | None, str | None, str | None]:
+    """(text, relation, anchor) from the arguments; a flag inside the text ("cup --on table") counts
+    like one outside it. SystemExit(2) with a message for a contradictory query."""
+    relation = anchor = None
+    for name in RELATIONS.values():
+        if getattr(args, f"relation_{name}") is not None:
+            relation, anchor = name, getattr(args, f"relation_{name}")
+    text = args.text
+    words = shlex.split(text) if text else []
+    flags = [i for i, w in enumerate(words) if w.startswith("--") and w[2:] in RELATIONS]
+    if flags:
+        i = flags[0]
+        if relation is not None or len(flags) > 1 or i + 1 >= len(words):
+            raise SystemExit('error: give one relation, e.g. "cup --on table"')
+        relation, anchor = RELATIONS[words[i][2:]], " ".join(words[i + 1 :])
+        text = " ".join(words[:i])
+    if args.image is not None and (text or relation):
+        raise SystemExit("error: --image replaces the text; give one or the other")
+    if args.image is None and not (text and text.strip()):
+        raise SystemExit("error: say what to look for (TEXT or --image PATH)")
+    return text, relation, anchor
 
 
 def run_ask(args: argparse.Namespace) -> int:
-    from ovsg_client import OvsgClient, OvsgClientError
+    text, relation, anchor = parse_query(args)
 
-    settings = settings_module.from_args(args)
-    try:
-        with OvsgClient(settings.server, api_key=settings.api_key) as client:
-            results = client.query(args.scene, args.text, top_k=args.top_k)["results"]
-    except OvsgClientError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
-    print(format_results(results))
-    return 0
+    def ask(client: Any) -> int:
+        if args.image is not None:
+            answer = client.query_image(args.scene, args.image, top_k=args.top_k)
+        else:
+            answer = client.query(args.scene, text, top_k=args.top_k, relation=relation, anchor=anchor)
+        if args.json:
+            print(json.dumps(answer, indent=2))
+        elif relation is not None:
+            print(format_related(answer["results"]))
+        else:
+            print(format_results(answer["results"]))
+        return 0
+
+    return _client_call(args, ask)
+
+
+def run_export(args: argparse.Namespace) -> int:
+    def export(client: Any) -> int:
+        data = client.export(args.scene, format=args.format, features=args.features)
+        if args.out == "-":
+            sys.stdout.buffer.write(data)
+            return 0
+        out = Path(args.out or f"{args.scene}.{EXPORT_SUFFIXES[args.format]}")
+        out.write_bytes(data)
+        print(out)
+        return 0
+
+    return _client_call(args, export)
+
+
+def run_scenes_ls(args: argparse.Namespace) -> int:
+    def ls(client: Any) -> int:
+        scenes = client.list_scenes()
+        print(json.dumps(scenes, indent=2) if args.json else format_scenes(scenes))
+        return 0
+
+    return _client_call(args, ls)
+
+
+def run_scenes_show(args: argparse.Namespace) -> int:
+    return _client_call(args, lambda client: print(json.dumps(client.get_scene(args.scene), indent=2)) or 0)
+
+
+def run_scenes_rm(args: argparse.Namespace) -> int:
+    def rm(client: Any) -> int:
+        for scene_id in args.scenes:
+            client.delete_scene(scene_id)
+            print(f"removed {scene_id}")
+        return 0
+
+    return _client_call(args, rm)
+
+
+def run_lists_ls(args: argparse.Namespace) -> int:
+    def ls(client: Any) -> int:
+        names = client.prompt_lists()
+        if args.json:
+            print(json.dumps(names, indent=2))
+        else:
+            print(
+                "\n".join(
+                    [f"@{n}  (built-in)" for n in names["builtin"]] + [f"@{n}" for n in names["registered"]]
+                )
+            )
+        return 0
+
+    return _client_call(args, ls)
+
+
+def run_lists_show(args: argparse.Namespace) -> int:
+    return _client_call(args, lambda client: print("\n".join(client.prompt_list(args.name)["labels"])) or 0)
+
+
+def run_lists_add(args: argparse.Namespace) -> int:
+    labels = list(args.labels)
+    if args.file is not None:
+        try:
+            labels += [line.strip() for line in args.file.read_text().splitlines() if line.strip()]
+        except OSError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+    if not labels:
+        print("error: give labels or --file", file=sys.stderr)
+        return 2
+
+    def add(client: Any) -> int:
+        created = client.create_prompt_list(args.name, labels)
+        print(f"@{created['name']}: {len(created['labels'])} labels")
+        return 0
+
+    return _client_call(args, add)
+
+
+def run_lists_rm(args: argparse.Namespace) -> int:
+    def rm(client: Any) -> int:
+        client.delete_prompt_list(args.name)
+        print(f"removed @{args.name}")
+        return 0
+
+    return _client_call(args, rm)
