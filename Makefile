@@ -11,10 +11,10 @@ TORCH_PINS := torch==2.14.1 torchvision==0.29.1
 help: ## list the targets
 	@grep -E '^[a-zA-Z_-]+:.*?## ' $(MAKEFILE_LIST) | awk 'BEGIN{FS=":.*?## "}{printf "  %-12s %s\n", $$1, $$2}'
 
-system-deps: ## apt packages (open3d needs libusb; libgomp for OpenMP)
-	@if ! ldconfig -p | grep -q libusb-1.0.so.0 || ! ldconfig -p | grep -q libgomp.so.1; then \
-	  (apt-get update -qq && apt-get install -y -qq libusb-1.0-0 libgomp1) || \
-	  { echo "install libusb-1.0-0 and libgomp1 (apt) and re-run"; exit 1; }; fi
+system-deps: ## apt packages (open3d needs libusb; libgomp for OpenMP; chromium for the viewer's browser test)
+	@if ! ldconfig -p | grep -q libusb-1.0.so.0 || ! ldconfig -p | grep -q libgomp.so.1 || ! test -x /usr/bin/chromium; then \
+	  (apt-get update -qq && apt-get install -y -qq libusb-1.0-0 libgomp1 chromium) || \
+	  { echo "install libusb-1.0-0, libgomp1 and chromium (apt) and re-run"; exit 1; }; fi
 
 venv: system-deps ## create .venv and install ovsg with everything (CPU torch pins)
 	@test -x $(PY) || python3 -m venv $(VENV)
@@ -39,7 +39,11 @@ bench-deps: ## apt packages the benchmarks need (PCL 1.13 for bench/segmentation
 bench: venv bench-deps ## run every benchmark (prints numbers and ratios; see bench/*.py)
 	OMP_NUM_THREADS=1 $(PY) bench/segmentation.py
 	OMP_NUM_THREADS=1 $(PY) bench/crops.py
+	OMP_NUM_THREADS=1 $(PY) bench/relations.py
 	$(PY) bench/encoder.py
+
+viewer: ## rebuild the viewer bundle (three.js + esbuild from npm) into services/ovsg/query/viewer_static
+	cd viewer && npm ci --no-audit --no-fund && npm run build
 
 lint: ## ruff
 	$(VENV)/bin/ruff check services tests clients bench
@@ -50,4 +54,4 @@ test: venv redis ## set up and run the whole test suite
 demo: venv ## start the embedded server, upload a synthetic scene, ask "where is a place to sit"
 	OMP_NUM_THREADS=1 $(PY) scripts/demo.py
 
-.PHONY: help system-deps venv redis proto bench-deps bench lint test demo
+.PHONY: help system-deps venv redis proto bench-deps bench viewer lint test demo

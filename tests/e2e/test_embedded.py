@@ -6,11 +6,12 @@ import zipfile
 
 import pytest
 
+from ovsg.common import artifacts
 from ovsg_client import OvsgClient, OvsgClientError
 from tests.conftest import free_port
 from tests.procs import ServiceProcess
 
-from .scene_checks import build_archive, upload_and_check_colours
+from .scene_checks import build_archive, majority_instance, upload_and_check_colours
 
 pytestmark = pytest.mark.slow
 
@@ -43,10 +44,28 @@ def test_synthetic_room_7scenes_layout_as_tar_gz(server, tmp_path) -> None:
     assert all(o["best_view"] is None or len(o["best_view"]["bbox"]) == 4 for o in objects)
     with_view = next(o for o in objects if o["best_view"] is not None)
     assert client.thumbnail(scene_id, with_view["id"])[:2] == b"\xff\xd8"  # a JPEG
+    check_graph(client, scene, scene_id)
     client.delete_scene(scene_id)
     with pytest.raises(OvsgClientError) as err:
         client.get_scene(scene_id)
     assert err.value.status == 404
+
+
+def check_graph(client, scene, scene_id: str) -> None:
+    """The graph ingestion wrote: up is the room's z, and every coloured object (some segment of it:
+    region growing splits boxes into faces) stands on the floor."""
+    graph = client.graph(scene_id)
+    assert graph["up_source"] == "planes" and graph["up"][2] > 0.999, graph["up"]
+    xyz, _, segment = artifacts.decode_ply(client.pointcloud(scene_id))
+    instance = {n["id"]: majority_instance(scene, xyz, segment, n["id"]) for n in graph["nodes"]}
+    floor = next(o.id for o in scene.objects if o.name == "floor")
+    on_floor = {
+        instance[e["source"]]
+        for e in graph["edges"]
+        if e["relation"] == "on" and instance[e["target"]] == floor
+    }
+    coloured = {o.id for o in scene.objects if o.color_name is not None}
+    assert coloured <= on_floor, f"not on the floor: {coloured - on_floor}"
 
 
 def test_bad_inputs_fail_cleanly_and_the_server_keeps_running(server, tmp_path) -> None:

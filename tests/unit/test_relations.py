@@ -72,9 +72,9 @@ def test_the_relations_follow_the_up_axis_not_the_coordinate_axes() -> None:
 
 
 def test_up_comes_from_camera_poses_refined_by_horizontal_planes() -> None:
-    """Cameras pitched down 15 degrees all facing one way: their mean down axis is 15 degrees off
-    vertical; the floor and the table tops bring it back."""
-    pitch = np.radians(15)
+    """Cameras pitched down 30 degrees all facing one way (7-Scenes redkitchen: 25): their mean down
+    axis is 30 degrees off vertical; the floor and the table tops bring it back."""
+    pitch = np.radians(30)
     # OpenCV camera looking along +x, pitched down: its y axis (down) tilts towards +x.
     down = np.array([np.sin(pitch), 0.0, -np.cos(pitch)])
     forward = np.array([np.cos(pitch), 0.0, -np.sin(pitch)])
@@ -82,7 +82,7 @@ def test_up_comes_from_camera_poses_refined_by_horizontal_planes() -> None:
     poses = np.tile(np.eye(4), (10, 1, 1))
     poses[:, :3, :3] = np.column_stack([right, down, forward])
     hint = camera_up(poses)
-    assert np.degrees(np.arccos(hint @ [0, 0, 1])) == pytest.approx(15, abs=0.5)
+    assert np.degrees(np.arccos(hint @ [0, 0, 1])) == pytest.approx(30, abs=0.5)
 
     points, segment = cloud(ROOM)
     axis = estimate_up(points, segment, hint)

@@ -25,6 +25,7 @@ const state = {
   cloud: null, // {count, positions, colours, segments}
   results: [],
   watchers: new Map(), // scene id -> AbortController of its event stream
+  hiddenRelations: new Set(["near"]), // toggled in the legend; "near" edges crowd a kitchen
 };
 
 // --- three.js -------------------------------------------------------------------------------------
@@ -72,7 +73,7 @@ function upVector() {
   return new THREE.Vector3(...up).normalize();
 }
 
-// Start where the capture looked from (pulled back a little), else from above one side of the box.
+// Start looking the capture's way, else from above one side of the cloud's box.
 function fitCamera() {
   const { positions, count } = state.cloud;
   const step = Math.max(1, Math.floor(count / 20000));
@@ -87,12 +88,11 @@ function fitCamera() {
   camera.up.copy(up);
   const capture = state.graph?.camera;
   if (capture) {
+    // Look the way the capture looked (levelled), at the middle of the cloud.
     const forward = new THREE.Vector3(...capture.forward);
-    const level = forward.clone().addScaledVector(up, -forward.dot(up)).normalize(); // horizontal
-    const eye = new THREE.Vector3(...capture.eye);
-    const target = eye.clone().addScaledVector(level, radius * 0.8);
-    controls.target.copy(target);
-    camera.position.copy(target).addScaledVector(level, -radius * 1.6).addScaledVector(up, radius * 0.9);
+    const level = forward.clone().addScaledVector(up, -forward.dot(up)).normalize();
+    controls.target.copy(centre);
+    camera.position.copy(centre).addScaledVector(level, -radius * 1.45).addScaledVector(up, radius * 0.8);
   } else {
     const side = new THREE.Vector3(1, 0, 0).cross(up);
     if (side.lengthSq() < 1e-3) side.set(0, 1, 0).cross(up);
@@ -178,10 +178,11 @@ async function drawEdges() {
     if (e.relation === "under") continue; // the inverse of "on": drawn once
     const a = state.byId.get(e.source), b = state.byId.get(e.target);
     if (!a || !b) continue;
+    counts[e.relation] = (counts[e.relation] || 0) + 1;
+    if (state.hiddenRelations.has(e.relation)) continue;
     const c = new THREE.Color(RELATION_COLOURS[e.relation]);
     positions.push(...a.centroid, ...b.centroid);
     colours.push(c.r, c.g, c.b, c.r, c.g, c.b);
-    counts[e.relation] = (counts[e.relation] || 0) + 1;
   }
   const geometry = new THREE.BufferGeometry();
   geometry.setAttribute("position", new THREE.Float32BufferAttribute(positions, 3));
@@ -189,9 +190,21 @@ async function drawEdges() {
   const lines = new THREE.LineSegments(geometry, new THREE.LineBasicMaterial({ vertexColors: true, depthTest: false }));
   lines.renderOrder = 2;
   replaceLayer("edges", lines);
-  legend.innerHTML = Object.entries(counts)
-    .map(([r, n]) => `<span><i style="background:#${RELATION_COLOURS[r].toString(16).padStart(6, "0")}"></i>${r.replace("_", " ")} ${n}</span>`)
-    .join("");
+  legend.replaceChildren(
+    ...Object.entries(counts).map(([relation, n]) => {
+      const item = document.createElement("span");
+      item.dataset.relation = relation;
+      item.className = state.hiddenRelations.has(relation) ? "off" : "";
+      item.title = "click to show or hide";
+      const colour = `#${RELATION_COLOURS[relation].toString(16).padStart(6, "0")}`;
+      item.innerHTML = `<i style="background:${colour}"></i>${relation.replace("_", " ")} ${n}`;
+      item.addEventListener("click", () => {
+        if (!state.hiddenRelations.delete(relation)) state.hiddenRelations.add(relation);
+        drawEdges();
+      });
+      return item;
+    }),
+  );
 }
 
 // --- labels over the canvas -------------------------------------------------------------------------

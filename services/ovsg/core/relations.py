@@ -7,7 +7,8 @@ is a test on heights and footprints in a frame whose z axis is the world's up.
 The up axis comes from the data (:func:`estimate_up`): the cameras' mean "down" axis (people and
 robots hold RGB-D cameras upright, so the OpenCV y axis points roughly along gravity; on 7-Scenes
 redkitchen its frames scatter 13 degrees around the mean), refined to the mean normal of the large
-horizontal planes (floor, table tops, counters) within 20 degrees of it.
+horizontal planes (floor, table tops, counters) within 40 degrees of it (then 10 degrees of their
+mean). On redkitchen the cameras' up is 25 degrees off the floor's normal; the planes fix that.
 
 Relations of an ordered pair (A, B), at most one per pair, first match wins:
 
@@ -33,7 +34,11 @@ from scipy.spatial import cKDTree
 RELATIONS = ("on", "under", "inside", "next_to", "near")
 SYMMETRIC = frozenset({"next_to", "near"})
 
-_PLANE_CONE_DEG = 20.0  # horizontal planes are looked for this close to the cameras' up axis
+# Horizontal planes are looked for within this angle of the cameras' up axis, then within the
+# narrower one of their own mean. Handheld cameras look down at tables: on 7-Scenes redkitchen the
+# cameras' up is 25 degrees off the floor and counter-top normals, while the walls are 66+ off.
+_PLANE_CONE_DEG = 40.0
+_PLANE_REFINE_DEG = 10.0
 _PLANARITY = 0.01  # smallest covariance eigenvalue / trace below which a segment is a plane
 _MIN_PLANE_POINTS = 200
 
@@ -77,7 +82,8 @@ def estimate_up(points: np.ndarray, segment: np.ndarray, hint: np.ndarray) -> Up
     """The world's up axis: ``hint`` (e.g. :func:`camera_up`) refined by horizontal planes.
 
     Every segment that is a plane (its points' smallest covariance eigenvalue is under 1 % of the
-    trace) with a normal within 20 degrees of ``hint`` votes with its normal, weighted by its size.
+    trace) with a normal within 40 degrees of ``hint`` votes with its normal, weighted by its size;
+    then again those within 10 degrees of that mean.
     """
     hint = np.asarray(hint, np.float64) / np.linalg.norm(hint)
     keep = segment >= 0
@@ -94,14 +100,17 @@ def estimate_up(points: np.ndarray, segment: np.ndarray, hint: np.ndarray) -> Up
     np.add.at(cov, inverse, centred[:, :, None] * centred[:, None, :])
     eigval, eigvec = np.linalg.eigh(cov / counts[:, None, None])
     normals = eigvec[:, :, 0]
-    planar = eigval[:, 0] < _PLANARITY * eigval.sum(axis=1)
-    cosine = normals @ hint
-    votes = planar & (counts >= _MIN_PLANE_POINTS) & (np.abs(cosine) >= np.cos(np.radians(_PLANE_CONE_DEG)))
-    if not votes.any():
-        return UpAxis(_tuple(hint), "poses")
-    aligned = normals[votes] * np.sign(cosine[votes])[:, None]
-    up = (aligned * counts[votes, None]).sum(axis=0)
-    return UpAxis(_tuple(up / np.linalg.norm(up)), "planes")
+    planes = (eigval[:, 0] < _PLANARITY * eigval.sum(axis=1)) & (counts >= _MIN_PLANE_POINTS)
+    up = hint
+    for cone in (_PLANE_CONE_DEG, _PLANE_REFINE_DEG):
+        cosine = normals @ up
+        votes = planes & (np.abs(cosine) >= np.cos(np.radians(cone)))
+        if not votes.any():
+            return UpAxis(_tuple(hint), "poses")
+        aligned = normals[votes] * np.sign(cosine[votes])[:, None]
+        up = (aligned * counts[votes, None]).sum(axis=0)
+        up /= np.linalg.norm(up)
+    return UpAxis(_tuple(up), "planes")
 
 
 def _tuple(v: np.ndarray) -> tuple[float, float, float]:
