@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from ovsg.cli import build_parser
-from ovsg.cli.client import parse_query
 from tests.integration import test_graph_api as graph_api
 from tests.integration.test_graph_api import COLOUR, ID, png, room_scene
 from tests.integration.test_query_api import Harness
@@ -19,32 +18,13 @@ from tests.integration.test_query_api import Harness
 backend, encoder, serve, api = graph_api.backend, graph_api.encoder, graph_api.serve, graph_api.api
 
 
+# What these format and print does not depend on the store behind the API: test_graph_api runs both.
+pytestmark = pytest.mark.parametrize("backend", ["local"], indirect=True)
+
+
 def run(api: Harness, *argv: str) -> int:
     args = build_parser().parse_args([*argv, "--server", api.url])
     return args.func(args)
-
-
-@pytest.mark.parametrize(
-    ("argv", "expected"),
-    [
-        (["S", "cup --on table"], ("cup", "on", "table")),
-        (["S", "cup", "--next-to", "the sink"], ("cup", "next_to", "the sink")),
-        (["S", "red mug --inside 'the top drawer'"], ("red mug", "inside", "the top drawer")),
-        (["S", "a place to sit"], ("a place to sit", None, None)),
-    ],
-)
-def test_ask_reads_relation_flags_inside_or_outside_the_text(argv, expected) -> None:
-    args = build_parser().parse_args(["ask", *argv])
-    assert parse_query(args) == expected
-
-
-@pytest.mark.parametrize(
-    "argv",
-    [["S", "cup --on table", "--near", "sink"], ["S", "cup --on"], ["S", "red", "--image", "x.png"], ["S"]],
-)
-def test_ask_refuses_contradictory_queries(argv) -> None:
-    with pytest.raises(SystemExit, match="error"):
-        parse_query(build_parser().parse_args(["ask", *argv]))
 
 
 def test_ask_relational_image_and_json(api: Harness, tmp_path: Path, capsys) -> None:

@@ -17,6 +17,9 @@ from tests.integration.test_query_api import Harness, assert_error
 
 backend, encoder, serve, api = graph_api.backend, graph_api.encoder, graph_api.serve, graph_api.api
 
+# What these format and print does not depend on the store behind the API: test_graph_api runs both.
+pytestmark = pytest.mark.parametrize("backend", ["local"], indirect=True)
+
 DOC = REPO / "docs" / "exports.md"
 
 

@@ -42,6 +42,10 @@ def browser() -> Iterator[object]:
         browser.close()
 
 
+# The page does not care which store is behind the API: test_graph_api runs both.
+pytestmark = pytest.mark.parametrize("backend", ["local"], indirect=True)
+
+
 def open_page(browser, url: str, console: list[str]):
     page = browser.new_page(viewport={"width": 1280, "height": 800})
     page.on("console", lambda m: console.append(f"{m.type}: {m.text}"))
@@ -62,7 +66,6 @@ def search(page, text: str) -> list[int]:
     ]
 
 
-@pytest.mark.parametrize("backend", ["local"], indirect=True)
 def test_viewer_search_shows_the_rest_top_hit_first(serve, browser, tmp_path: Path) -> None:
     api: Harness = serve()
     scene_id = room_scene(api)
@@ -90,7 +93,6 @@ def test_viewer_search_shows_the_rest_top_hit_first(serve, browser, tmp_path: Pa
     page.close()
 
 
-@pytest.mark.parametrize("backend", ["local"], indirect=True)
 def test_viewer_with_api_keys_asks_once_and_sends_the_key(serve, browser, tmp_path: Path) -> None:
     api: Harness = serve(api_keys="secret-1")
     api.http.headers["X-API-Key"] = "secret-1"

@@ -1,10 +1,14 @@
-"""The text output of `ovsg upload` (progress bar) and `ovsg ask` (results table)."""
+"""The text output of `ovsg upload` (progress bar) and `ovsg ask` (results table), and how `ask`
+reads a relational query."""
 
 from __future__ import annotations
 
 import io
 
-from ovsg.cli.client import ProgressBar, format_progress, format_results
+import pytest
+
+from ovsg.cli import build_parser
+from ovsg.cli.client import ProgressBar, format_progress, format_results, parse_query
 
 
 def test_progress_line_shows_fraction_and_stage() -> None:
@@ -43,3 +47,26 @@ def test_results_table_aligns_columns() -> None:
     assert lines[2].split()[:4] == ["2", "12", "sofa-cushion", "0.3000"]
     assert lines[0].index("score") == lines[1].index("0.3123") == lines[2].index("0.3000")
     assert format_results([]).split() == ["rank", "id", "label", "score", "n_points", "centroid"]
+
+
+@pytest.mark.parametrize(
+    ("argv", "expected"),
+    [
+        (["S", "cup --on table"], ("cup", "on", "table")),
+        (["S", "cup", "--next-to", "the sink"], ("cup", "next_to", "the sink")),
+        (["S", "red mug --inside 'the top drawer'"], ("red mug", "inside", "the top drawer")),
+        (["S", "a place to sit"], ("a place to sit", None, None)),
+    ],
+)
+def test_ask_reads_relation_flags_inside_or_outside_the_text(argv, expected) -> None:
+    args = build_parser().parse_args(["ask", *argv])
+    assert parse_query(args) == expected
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [["S", "cup --on table", "--near", "sink"], ["S", "cup --on"], ["S", "red", "--image", "x.png"], ["S"]],
+)
+def test_ask_refuses_contradictory_queries(argv) -> None:
+    with pytest.raises(SystemExit, match="error"):
+        parse_query(build_parser().parse_args(["ask", *argv]))

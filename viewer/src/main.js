@@ -3,7 +3,21 @@
 // DOM contract for tests: the search input is #query, results are li[data-object-id] in rank order,
 // and #results carries data-query with the text its items answer.
 
-import * as THREE from "three";
+import {
+  BufferAttribute,
+  BufferGeometry,
+  Color,
+  Float32BufferAttribute,
+  LineBasicMaterial,
+  LineSegments,
+  LinearSRGBColorSpace,
+  PerspectiveCamera,
+  Points,
+  PointsMaterial,
+  Scene,
+  Vector3,
+  WebGLRenderer,
+} from "three";
 import { OrbitControls } from "three/examples/jsm/controls/OrbitControls.js";
 import { ApiError, api, apiJson, onMissingKey, readEvents, setApiKey } from "./api.js";
 import { parsePly } from "./ply.js";
@@ -17,6 +31,7 @@ const MAX_HIGHLIGHTED = 5;
 const RELATION_COLOURS = { on: 0xffb547, under: 0xb07a2a, inside: 0x4cc38a, next_to: 0x58a6ff, near: 0x6b7686 };
 
 const $ = (selector) => document.querySelector(selector);
+let frameQueued = false; // see requestRender
 const state = {
   scene: null, // the open scene's record
   objects: [],
@@ -30,13 +45,13 @@ const state = {
 
 // --- three.js -------------------------------------------------------------------------------------
 const view = $("#view");
-const renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
-renderer.outputColorSpace = THREE.LinearSRGBColorSpace; // vertex colours are shown as stored
+const renderer = new WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
+renderer.outputColorSpace = LinearSRGBColorSpace; // vertex colours are shown as stored
 renderer.setPixelRatio(Math.min(window.devicePixelRatio, 2));
 renderer.setClearColor(0x111418);
 view.prepend(renderer.domElement);
-const scene3d = new THREE.Scene();
-const camera = new THREE.PerspectiveCamera(55, 1, 0.02, 200);
+const scene3d = new Scene();
+const camera = new PerspectiveCamera(55, 1, 0.02, 200);
 const controls = new OrbitControls(camera, renderer.domElement);
 controls.enableDamping = true;
 const layers = { points: null, boxes: null, hits: null, edges: null };
@@ -46,6 +61,7 @@ function resize() {
   renderer.setSize(w, h, false);
   camera.aspect = w / Math.max(h, 1);
   camera.updateProjectionMatrix();
+  requestRender();
 }
 new ResizeObserver(resize).observe(view);
 
@@ -56,6 +72,7 @@ function replaceLayer(name, object) {
   }
   layers[name] = object;
   if (object) scene3d.add(object);
+  requestRender();
 }
 
 // The same colours as the rrd export: golden-ratio hues, HSV s = 0.65, v = 0.9.
@@ -70,7 +87,7 @@ function objectColour(id) {
 
 function upVector() {
   const up = state.graph?.up ?? [0, 0, 1];
-  return new THREE.Vector3(...up).normalize();
+  return new Vector3(...up).normalize();
 }
 
 // Start looking the capture's way, else from above one side of the cloud's box.
@@ -82,36 +99,37 @@ function fitCamera() {
   const pct = (values, q) => values.sort((x, y) => x - y)[Math.floor(q * (values.length - 1))];
   const lo = axes.map((v) => pct(v, 0.02));
   const hi = axes.map((v) => pct(v, 0.98));
-  const centre = new THREE.Vector3((lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, (lo[2] + hi[2]) / 2);
-  const radius = new THREE.Vector3(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]).length() / 2;
+  const centre = new Vector3((lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, (lo[2] + hi[2]) / 2);
+  const radius = new Vector3(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]).length() / 2;
   const up = upVector();
   camera.up.copy(up);
   const capture = state.graph?.camera;
   if (capture) {
     // Look the way the capture looked (levelled), at the middle of the cloud.
-    const forward = new THREE.Vector3(...capture.forward);
+    const forward = new Vector3(...capture.forward);
     const level = forward.clone().addScaledVector(up, -forward.dot(up)).normalize();
     controls.target.copy(centre);
     camera.position.copy(centre).addScaledVector(level, -radius * 1.45).addScaledVector(up, radius * 0.8);
   } else {
-    const side = new THREE.Vector3(1, 0, 0).cross(up);
+    const side = new Vector3(1, 0, 0).cross(up);
     if (side.lengthSq() < 1e-3) side.set(0, 1, 0).cross(up);
     side.normalize();
     controls.target.copy(centre);
     camera.position.copy(centre).addScaledVector(side, radius * 1.5).addScaledVector(up, radius * 1.1);
   }
   controls.update();
+  requestRender();
 }
 
 function buildPoints() {
   const { positions, count } = state.cloud;
-  const geometry = new THREE.BufferGeometry();
-  geometry.setAttribute("position", new THREE.BufferAttribute(positions, 3));
-  geometry.setAttribute("color", new THREE.BufferAttribute(new Float32Array(count * 3), 3));
+  const geometry = new BufferGeometry();
+  geometry.setAttribute("position", new BufferAttribute(positions, 3));
+  geometry.setAttribute("color", new BufferAttribute(new Float32Array(count * 3), 3));
   const voxel = state.scene.params?.voxel_size ?? 0.02;
   const step = Math.max(1, state.scene.stats?.n_points / count || 1);
-  const material = new THREE.PointsMaterial({ size: voxel * 1.7 * Math.sqrt(step), vertexColors: true });
-  replaceLayer("points", new THREE.Points(geometry, material));
+  const material = new PointsMaterial({ size: voxel * 1.7 * Math.sqrt(step), vertexColors: true });
+  replaceLayer("points", new Points(geometry, material));
   paintPoints();
 }
 
@@ -138,6 +156,7 @@ function paintPoints() {
     out[3 * i + 2] = b * k;
   }
   layers.points.geometry.attributes.color.needsUpdate = true;
+  requestRender();
 }
 
 // 12 edges of each axis-aligned box, as one LineSegments geometry.
@@ -152,10 +171,10 @@ function boxLines(objects, colourOf) {
       colours.push(...rgb, ...rgb);
     }
   }
-  const geometry = new THREE.BufferGeometry();
-  geometry.setAttribute("position", new THREE.Float32BufferAttribute(positions, 3));
-  geometry.setAttribute("color", new THREE.Float32BufferAttribute(colours, 3));
-  return new THREE.LineSegments(geometry, new THREE.LineBasicMaterial({ vertexColors: true }));
+  const geometry = new BufferGeometry();
+  geometry.setAttribute("position", new Float32BufferAttribute(positions, 3));
+  geometry.setAttribute("color", new Float32BufferAttribute(colours, 3));
+  return new LineSegments(geometry, new LineBasicMaterial({ vertexColors: true }));
 }
 
 function drawBoxes() {
@@ -180,14 +199,14 @@ async function drawEdges() {
     if (!a || !b) continue;
     counts[e.relation] = (counts[e.relation] || 0) + 1;
     if (state.hiddenRelations.has(e.relation)) continue;
-    const c = new THREE.Color(RELATION_COLOURS[e.relation]);
+    const c = new Color(RELATION_COLOURS[e.relation]);
     positions.push(...a.centroid, ...b.centroid);
     colours.push(c.r, c.g, c.b, c.r, c.g, c.b);
   }
-  const geometry = new THREE.BufferGeometry();
-  geometry.setAttribute("position", new THREE.Float32BufferAttribute(positions, 3));
-  geometry.setAttribute("color", new THREE.Float32BufferAttribute(colours, 3));
-  const lines = new THREE.LineSegments(geometry, new THREE.LineBasicMaterial({ vertexColors: true, depthTest: false }));
+  const geometry = new BufferGeometry();
+  geometry.setAttribute("position", new Float32BufferAttribute(positions, 3));
+  geometry.setAttribute("color", new Float32BufferAttribute(colours, 3));
+  const lines = new LineSegments(geometry, new LineBasicMaterial({ vertexColors: true, depthTest: false }));
   lines.renderOrder = 2;
   replaceLayer("edges", lines);
   legend.replaceChildren(
@@ -237,8 +256,8 @@ function drawLabels() {
   const w = view.clientWidth, h = view.clientHeight;
   items.forEach(([o, hit], k) => {
     const el = labelLayer.children[k];
-    const half = new THREE.Vector3(...o.aabb_max).sub(new THREE.Vector3(...o.aabb_min)).dot(up) / 2;
-    const p = new THREE.Vector3(...o.centroid).addScaledVector(up, Math.abs(half)).project(camera);
+    const half = new Vector3(...o.aabb_max).sub(new Vector3(...o.aabb_min)).dot(up) / 2;
+    const p = new Vector3(...o.centroid).addScaledVector(up, Math.abs(half)).project(camera);
     const visible = p.z < 1 && Math.abs(p.x) < 1.05 && Math.abs(p.y) < 1.05;
     el.style.display = visible ? "" : "none";
     el.className = hit ? "hit" : "";
@@ -248,12 +267,19 @@ function drawLabels() {
   });
 }
 
-function animate() {
-  requestAnimationFrame(animate);
-  controls.update();
-  renderer.render(scene3d, camera);
-  if (state.objects.length) drawLabels();
+// Frames are drawn on demand (a change, a drag, the damping after it), not continuously: software
+// WebGL (headless Chromium, laptops on battery) spends most of its time redrawing a still picture.
+function requestRender() {
+  if (frameQueued) return;
+  frameQueued = true;
+  requestAnimationFrame(() => {
+    frameQueued = false;
+    if (controls.update()) requestRender(); // still moving (damping)
+    renderer.render(scene3d, camera);
+    if (state.objects.length) drawLabels();
+  });
 }
+controls.addEventListener("change", requestRender);
 
 // --- scenes ---------------------------------------------------------------------------------------
 function setStatus(text) {
@@ -414,11 +440,12 @@ async function thumbnail(objectId) {
 function focusObject(id) {
   const o = state.byId.get(id);
   if (!o) return;
-  const target = new THREE.Vector3(...o.centroid);
-  const size = new THREE.Vector3(...o.aabb_max).sub(new THREE.Vector3(...o.aabb_min)).length();
+  const target = new Vector3(...o.centroid);
+  const size = new Vector3(...o.aabb_max).sub(new Vector3(...o.aabb_min)).length();
   const offset = camera.position.clone().sub(controls.target).normalize().multiplyScalar(Math.max(size * 2.5, 1.2));
   controls.target.copy(target);
   camera.position.copy(target).add(offset);
+  requestRender();
 }
 
 // --- wiring ---------------------------------------------------------------------------------------
@@ -455,7 +482,6 @@ $("#show-boxes").addEventListener("change", drawBoxes);
 $("#show-edges").addEventListener("change", drawEdges);
 
 resize();
-animate();
 loadScenes()
   .then((records) => {
     const wanted = new URLSearchParams(location.search).get("scene");

@@ -97,7 +97,7 @@ def export_rrd(graph: SceneGraph, ply: bytes) -> bytes:
     colours = segment_colours(ids)
     record = graph.scene.record
     rec = rr.RecordingStream("ovsg", recording_id=record.id)
-    stream = rec.binary_stream()
+    stream = rec.binary_stream()  # type: ignore[misc]  # rerun-sdk types it as a free function
     rec.log(
         "world",
         rr.AnnotationContext(
