@@ -46,14 +46,18 @@ def noisy(depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return np.where(depth > 0, out, 0.0).astype(np.float32)
 
 
-def instance_cloud(scene: SyntheticScene, rng: np.random.Generator, voxel: float = 0.02):
-    """Noisy back-projected points of every frame, voxelised, with the majority instance per voxel."""
+def instance_cloud(
+    scene: SyntheticScene, rng: np.random.Generator, voxel: float = 0.02, depth_trunc: float = 4.0
+):
+    """Noisy back-projected points of every frame up to ``depth_trunc`` (the pipeline's default:
+    beyond 4 m the noise model gives a sigma over 2.6 cm), voxelised, with the majority instance
+    per voxel."""
     points, labels = [], []
     K = scene.K
     for i, pose in enumerate(scene.poses):
         _, depth, instance = scene.render(i)
         depth = noisy(depth, rng)
-        v, u = np.nonzero(depth > 0)
+        v, u = np.nonzero((depth > 0) & (depth <= depth_trunc))
         z = depth[v, u].astype(np.float64)
         cam = np.stack([(u - K[0, 2]) * z / K[0, 0], (v - K[1, 2]) * z / K[1, 1], z], 1)
         points.append(cam @ pose[:3, :3].T + pose[:3, 3])

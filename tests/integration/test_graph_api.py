@@ -218,3 +218,15 @@ def test_bad_image_queries_are_refused(api: Harness) -> None:
         response = api.http.post(f"/v1/scenes/{scene_id}/query", files=files, data=data)
         assert_error(response, 400, "invalid_input", *words)
     assert api.http.get("/healthz").status_code == 200
+
+
+def test_point_cloud_decimated_for_display(api: Harness) -> None:
+    scene_id = room_scene(api)
+    full = artifacts.decode_ply(api.http.get(f"/v1/scenes/{scene_id}/pointcloud.ply").content)
+    response = api.http.get(f"/v1/scenes/{scene_id}/pointcloud.ply?max_points=50000")
+    assert response.status_code == 200
+    xyz, _, segment = artifacts.decode_ply(response.content)
+    step = -(-len(full[0]) // 50000)
+    assert len(xyz) <= 50000 and np.array_equal(xyz, full[0][::step])
+    assert np.array_equal(segment, full[2][::step])
+    assert_error(api.http.get(f"/v1/scenes/{scene_id}/pointcloud.ply?max_points=10"), 400, "invalid_input")

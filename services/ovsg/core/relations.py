@@ -21,7 +21,8 @@ Relations of an ordered pair (A, B), at most one per pair, first match wins:
 - ``next_to`` (gap <= ``next_to_m``) and ``near`` (gap <= ``near_m``): symmetric, one edge per
   pair with source < target, for pairs with none of the above.
 
-``distance`` is the smallest gap between the two objects' points (metres, after voxelising).
+``distance`` is the gap between the two objects' points (metres, after voxelising; the 3rd smallest
+point distance, so that a couple of stray voxels do not decide it).
 """
 
 from __future__ import annotations
@@ -272,8 +273,12 @@ def _beneath(a: _Body, b: _Body, p: RelationParams) -> bool:
     return gaps.min() >= -p.contact_m and float(np.median(gaps)) <= p.near_m
 
 
+_GAP_RANK = 3  # the gap is the 3rd smallest point distance: two stray voxels do not make it
+
+
 def _gap(a: _Body, b: _Body, limit: float) -> float:
-    """Smallest distance between the two bodies' points, inf beyond ``limit``."""
+    """Smallest distance between the two bodies' points (robust to a couple of stray voxels), inf
+    beyond ``limit``."""
     # Only points within `limit` of the other body's box can be that close; query the fewer.
     a_near = a.points[np.all((a.points >= b.lo - limit) & (a.points <= b.hi + limit), axis=1)]
     b_near = b.points[np.all((b.points >= a.lo - limit) & (b.points <= a.hi + limit), axis=1)]
@@ -281,7 +286,8 @@ def _gap(a: _Body, b: _Body, limit: float) -> float:
         return float("inf")
     query, tree = (a_near, b.tree) if len(a_near) <= len(b_near) else (b_near, a.tree)
     d, _ = tree.query(query, k=1, distance_upper_bound=limit)
-    return float(d.min())
+    rank = min(_GAP_RANK, len(d)) - 1
+    return float(np.partition(d, rank)[rank])
 
 
 def scene_relations(
