@@ -18,9 +18,9 @@ system-deps: ## apt packages (open3d needs libusb; libgomp for OpenMP)
 
 venv: system-deps ## create .venv and install ovsg with everything (CPU torch pins)
 	@test -x $(PY) || python3 -m venv $(VENV)
-	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q --upgrade pip 'setuptools>=77'
 	$(PY) -m pip install -q $(TORCH_PINS)
-	$(PY) -m pip install -q -e './clients/python' -e '.[clip,dev]' $(TORCH_PINS)
+	$(PY) -m pip install -q -e '.[clip,dev]' $(TORCH_PINS)
 
 redis: ## start a local Redis on 127.0.0.1:6379 unless one answers
 	@redis-cli -h 127.0.0.1 -p 6379 ping >/dev/null 2>&1 || \
@@ -41,8 +41,10 @@ bench: venv bench-deps ## run every benchmark (prints numbers and ratios; see be
 	OMP_NUM_THREADS=1 $(PY) bench/crops.py
 	$(PY) bench/encoder.py
 
-lint: ## ruff
-	$(VENV)/bin/ruff check services tests clients bench
+lint: venv ## ruff (lint + format) and mypy
+	$(VENV)/bin/ruff check services tests clients bench scripts
+	$(VENV)/bin/ruff format --check services tests clients bench scripts
+	$(VENV)/bin/mypy services/ovsg clients/python/ovsg_client
 
 test: venv redis ## set up and run the whole test suite
 	OMP_NUM_THREADS=1 $(VENV)/bin/pytest -q

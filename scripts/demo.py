@@ -1,9 +1,11 @@
 """The main job, end to end: start `ovsg serve`, upload a scene, ask "where is a place to sit".
 
 Scene: the real 7-Scenes redkitchen frames in ../shared/data when present (every 10th of frames
-0-499), else the synthetic test room. Model: $OVSG_MODEL, default ViT-B-32:laion2b_s34b_b79k; when
-its weights are not on this machine the demo says so and runs with random:ViT-B-32 (the real
-architecture with random weights: every stage runs for real, the ranking means nothing).
+0-499), else the synthetic test room. Model: $OVSG_MODEL, default ViT-B-32:laion2b_s34b_b79k. Its
+weights are fetched once into the Hugging Face cache (`ovsg encoder --fetch-weights`, from the Hub
+or the mirror in $HF_ENDPOINT); only when that fails does the demo say why and run with
+random:ViT-B-32 (the real architecture with random weights: every stage runs for real, the ranking
+means nothing).
 """
 
 from __future__ import annotations
@@ -23,6 +25,37 @@ REPO = Path(__file__).resolve().parents[1]
 REDKITCHEN = REPO.parent / "shared" / "data" / "7scenes-redkitchen"
 QUESTION = "where is a place to sit"
 FALLBACK_MODEL = "random:ViT-B-32"
+HUB = "https://huggingface.co"
+
+
+def fetch_or_fall_back(model: str, env: dict[str, str] | None = None) -> tuple[str, str | None]:
+    """(model to run, None) when ``model``'s weights are in the HF cache or could be fetched there;
+    (FALLBACK_MODEL, why) when not. Names that need no download (checkpoint paths, random:, the
+    probe) are returned as they are."""
+    import httpx
+
+    from ovsg.encoder.models import parse_model_name
+
+    env = {**os.environ, **(env or {})}
+    if parse_model_name(model).kind != "tag":
+        return model, None
+    endpoint = env.get("HF_ENDPOINT", HUB)
+    try:  # a quick look first: without network huggingface_hub retries for half a minute per file
+        httpx.head(endpoint, timeout=5.0)
+    except httpx.HTTPError as e:
+        return FALLBACK_MODEL, f"cannot reach {endpoint} to fetch the weights of {model} ({e})"
+    print(f"fetching the weights of {model} into the Hugging Face cache (once) ...", flush=True)
+    # stderr stays on the terminal: the download's progress bar, or the reason it failed.
+    fetch = subprocess.run(
+        [sys.executable, "-m", "ovsg", "encoder", "--fetch-weights", "--model", model],
+        env=env,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    if fetch.returncode == 0:
+        print(f"weights: {fetch.stdout.strip()}")
+        return model, None
+    return FALLBACK_MODEL, f"fetching the weights of {model} failed (the message above says why)"
 
 
 def free_port() -> int:
@@ -88,7 +121,12 @@ def wait_healthy(client: OvsgClient, proc: subprocess.Popen, timeout: float = 18
 
 
 def main() -> int:
-    model = os.environ.get("OVSG_MODEL", "ViT-B-32:laion2b_s34b_b79k")
+    model, why_not = fetch_or_fall_back(os.environ.get("OVSG_MODEL", "ViT-B-32:laion2b_s34b_b79k"))
+    if why_not:
+        print(f"\nNo weights: {why_not}")
+        print(f"Running with {FALLBACK_MODEL} instead: every stage runs for real, but with random weights")
+        print("the ranking means nothing. For real answers run this where the Hugging Face Hub (or an")
+        print("HF_ENDPOINT mirror) is reachable, or set OVSG_MODEL=ViT-B-32:/path/to/open_clip_model.pt.\n")
     with tempfile.TemporaryDirectory(prefix="ovsg-demo-") as tmp:
         work = Path(tmp)
         port = free_port()
@@ -96,23 +134,10 @@ def main() -> int:
         log = work / "serve.log"
         proc = start_server(model, port, work / "data", log)
         if not wait_healthy(client, proc):
-            print(
-                f"could not start with model {model}:\n  "
-                + log.read_text()[-800:].strip().replace("\n", "\n  ")
-            )
+            print(f"could not start with model {model}:\n  " + log.read_text()[-2000:].strip())
             proc.kill()
             proc.wait()
-            if model == FALLBACK_MODEL:
-                return 1
-            print(f"\nNo weights for {model} on this machine: running with {FALLBACK_MODEL} instead.")
-            print("Every stage runs for real, but with random weights the ranking means nothing.")
-            print("For real answers put the weights in the Hugging Face cache (HF_HOME) or set")
-            print("OVSG_MODEL=ViT-B-32:/path/to/open_clip_checkpoint.pt, then run `make demo` again.\n")
-            model = FALLBACK_MODEL
-            proc = start_server(model, port, work / "data", log)
-            if not wait_healthy(client, proc):
-                print(log.read_text()[-2000:])
-                return 1
+            return 1
         try:
             print(f"ovsg serve is up at http://127.0.0.1:{port} (model {model})")
             archive, params = pack_scene(work)

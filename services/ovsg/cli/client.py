@@ -18,7 +18,7 @@ BAR_WIDTH = 30
 CLIENT_SETTINGS = ["server", "api_key"]
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction) -> None:
     upload = subparsers.add_parser(
         "upload",
         help="upload a dataset folder or archive to an ovsg server",

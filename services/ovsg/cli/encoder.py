@@ -33,7 +33,7 @@ ALIASES = {
 }
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("encoder", help="CLIP encoder gRPC service", description=__doc__)
     parser.add_argument("--info", action="store_true", help="print model, dim, input size, logit scale, exit")
     parser.add_argument(

@@ -32,7 +32,7 @@ SETTINGS = [
 ]
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "ingestion",
         help="run an ingestion worker (Redis Stream consumer: frames -> cloud -> segments -> crops)",

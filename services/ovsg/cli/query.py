@@ -28,7 +28,7 @@ SETTINGS = [
 ]
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "query",
         help="REST API and gRPC Query service over Redis (distributed mode)",

@@ -37,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
     if not path.is_file():
         print(f"ovsg segment: no such file: {path}", file=sys.stderr)
         return 2
-    points = np.asarray(o3d.io.read_point_cloud(str(path)).points, dtype=np.float32)
+    points = np.asarray(o3d.io.read_point_cloud(path).points, dtype=np.float32)
     if len(points) == 0:
         print(f"ovsg segment: no points read from {path} (open3d reads .ply and .pcd)", file=sys.stderr)
         return 2

@@ -19,7 +19,7 @@ SETTINGS = [
 ]
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("selection", help="run the selection service (gRPC)", description=__doc__)
     settings_module.add_arguments(parser, SETTINGS, aliases={"selection_port": "--port"})
     parser.set_defaults(func=run)

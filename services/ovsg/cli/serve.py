@@ -25,7 +25,7 @@ SETTINGS = [
 ]
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "serve",
         help="run everything in one process (REST API, local directory store, no Redis)",

@@ -97,7 +97,7 @@ class EncoderClient:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def _call_all(self, method: grpc.UnaryUnaryMultiCallable, requests: list) -> np.ndarray:  # type: ignore[type-arg]
+    def _call_all(self, method: grpc.UnaryUnaryMultiCallable, requests: list) -> np.ndarray:
         """Send requests with at most ``max_in_flight`` outstanding; results in request order."""
         if not requests:
             return np.zeros((0, self.info().dim), dtype=np.float32)

@@ -8,6 +8,7 @@ import abc
 import itertools
 import queue
 from dataclasses import dataclass
+from typing import Any
 
 import redis
 
@@ -60,7 +61,8 @@ class LocalJobQueue(JobQueue):
 
 class RedisJobQueue(JobQueue):
     def __init__(self, url: str, reclaim_idle_ms: int = 15 * 60 * 1000):
-        self.r = redis.Redis.from_url(url)
+        # Any: redis-py types every reply as bytes | str | Awaitable; this client returns bytes.
+        self.r: Any = redis.Redis.from_url(url)
         self.reclaim_idle_ms = reclaim_idle_ms
         self._group_ready = False
 

@@ -96,7 +96,8 @@ class Store(abc.ABC):
 class RedisStore(Store):
     def __init__(self, url: str):
         self.url = url
-        self.r = redis.Redis.from_url(url)
+        # Any: redis-py types every reply as bytes | str | Awaitable; this client returns bytes.
+        self.r: Any = redis.Redis.from_url(url)
 
     def ping(self) -> bool:
         return bool(self.r.ping())

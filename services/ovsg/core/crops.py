@@ -7,6 +7,7 @@ for small ones, versus ~175 crops/s for roi_align with adaptive sampling."""
 from __future__ import annotations
 
 import io
+from collections.abc import Sequence
 
 import numpy as np
 import torch
@@ -42,7 +43,7 @@ def crop_and_resize(image: np.ndarray, boxes: np.ndarray, size: int) -> np.ndarr
     return torch.cat(crops).permute(0, 2, 3, 1).contiguous().numpy()
 
 
-def thumbnail_jpeg(image: np.ndarray, box: np.ndarray | list[float], max_side: int = 256) -> bytes:
+def thumbnail_jpeg(image: np.ndarray, box: np.ndarray | Sequence[float], max_side: int = 256) -> bytes:
     """The selected view's crop at source resolution (downscaled to max_side), JPEG-encoded."""
     h, w = image.shape[:2]
     x0, y0, x1, y1 = integer_boxes(np.asarray(box), w, h)[0].tolist()

@@ -97,6 +97,7 @@ def _grid(points: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
         low, high = np.quantile(points, [0.001, 0.999], axis=0).astype(np.float64)
         origin, extent = low, high - low
         h = _choose_cell_size(points, origin, extent, coarsen=True)
+        assert h is not None  # coarsening always finds a grid that fits
     return origin, h, _grid_dims(extent, h)
 
 

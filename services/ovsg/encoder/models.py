@@ -120,20 +120,25 @@ def cached_weights(name: str, arch: str, tag: str) -> tuple[str, dict[str, Any]]
 
 
 def fetch_weights(name: str) -> str:
-    """Download a tag's weights into the HF cache (image build time only; needs network)."""
+    """Download a tag's weights into the HF cache (image build time, ``make demo``; needs the Hub or
+    the mirror named by HF_ENDPOINT). A file name the Hub does not have makes it try the next one;
+    any other failure (no network) ends the attempt at once with the reason."""
     from huggingface_hub import hf_hub_download
+    from huggingface_hub.errors import RemoteEntryNotFoundError
 
     spec = parse_model_name(name)
     if spec.kind != "tag":
         raise ModelUnavailable(f"{name}: only ARCH:TAG names have weights to fetch")
     repo_id, filenames = _weight_candidates(_pretrained_cfg(name, spec.arch, spec.source)["hf_hub"])
-    errors = []
+    missing = []
     for filename in filenames:
         try:
             return hf_hub_download(repo_id, filename, cache_dir=hf_cache_dir())
-        except Exception as e:  # any failure: try the next file name, report all of them
-            errors.append(f"{filename}: {e}")
-    raise ModelUnavailable(f"could not download {name}: {'; '.join(errors)}")
+        except RemoteEntryNotFoundError:
+            missing.append(filename)
+        except Exception as e:  # network, permissions, disk: the next file name would fail alike
+            raise ModelUnavailable(f"could not download {name} ({repo_id}/{filename}): {e}") from e
+    raise ModelUnavailable(f"could not download {name}: {repo_id} has none of {', '.join(missing)}")
 
 
 def _build_clip(name: str, spec: ModelSpec, device: str, precision: str) -> EncoderModel:

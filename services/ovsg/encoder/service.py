@@ -96,7 +96,7 @@ class EncoderService:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def _gather(self, batcher: Batcher, chunks: list) -> np.ndarray:  # type: ignore[type-arg]
+    def _gather(self, batcher: Batcher, chunks: list) -> np.ndarray:
         if not chunks:
             return np.zeros((0, self._info.dim), dtype=np.float32)
         return np.concatenate([f.result() for f in batcher.submit_many(chunks)])

@@ -16,7 +16,7 @@ from . import study_cli
 DEFAULT_LABELS = {"paper": "@paper-eval", "conceptgraphs": "@replica", "hovsg": "@replica"}
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "eval",
         help="score a scene's labelled segmentation against Replica ground truth (mIOU, F-mIOU, mAcc)",

@@ -25,7 +25,7 @@ MISALIGNED_M = 0.1
 HELP = "the paper's Studies 1-3 (per-view accuracy, upper bound, every strategy) on a dataset with GT"
 
 
-def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("study", help=HELP, description=__doc__)
     parser.add_argument(
         "dataset", type=Path, help="a dataset folder or an archive of one (.zip, .tar, .tar.gz)"
@@ -60,7 +60,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[
     parser.set_defaults(func=run)
 
 
-def _parse_params(text: str | None):  # type: ignore[no-untyped-def]
+def _parse_params(text: str | None):
     from pydantic import ValidationError
 
     from ..common.errors import InvalidInput
