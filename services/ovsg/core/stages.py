@@ -159,12 +159,12 @@ def scene_graph(
     )
     return SceneGraphEdges(
         up=list(axis.up),
-        up_source=axis.source,  # type: ignore[arg-type]
+        up_source=axis.source,
         params=params_dict(relation_params),
         edges=[
             GraphEdge(source=e.source, target=e.target, relation=e.relation, distance=e.distance)
             for e in edges
-        ],  # type: ignore[arg-type]
+        ],
         camera=camera,
     )
 
