@@ -342,10 +342,10 @@ def _pair_edges(a: _Body, b: _Body, d: float, p: RelationParams) -> list[Edge]:
     for x, y in ((a, b), (b, a)):
         if _inside(x, y, p):
             return [Edge(x.id, y.id, "inside", d)]
-    if d <= 2 * p.contact_m:
-        for x, y in ((a, b), (b, a)):
-            if _on(x, y, p):
-                return [Edge(x.id, y.id, "on", d), Edge(y.id, x.id, "under", d)]
+    for x, y in ((a, b), (b, a)):
+        # the same allowance as in _on: the lowest seen points may float above the support
+        if d <= 2 * p.contact_m + p.hidden_bottom_share * (x.top - x.bottom) and _on(x, y, p):
+            return [Edge(x.id, y.id, "on", d), Edge(y.id, x.id, "under", d)]
     for x, y in ((a, b), (b, a)):
         if _beneath(x, y, p):
             return [Edge(x.id, y.id, "under", d)]
