@@ -1,4 +1,5 @@
-"""``OvsgClient``: one method per REST endpoint, plus ``wait`` for a scene to finish ingesting."""
+"""``OvsgClient``: one method per REST endpoint, plus ``wait`` (polling) and ``watch`` (the event
+stream) for a scene to finish ingesting."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import json
 import os
 import time
 from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
 from typing import Any
 
 import httpx
@@ -160,7 +162,7 @@ class OvsgClient:
         self, scene_id: str, image: str | os.PathLike[str] | bytes, top_k: int = 5
     ) -> dict[str, Any]:
         """Like :meth:`query` with a picture (a path or encoded bytes: JPEG, PNG, ...) instead of text."""
-        data = image if isinstance(image, bytes) else open(image, "rb").read()  # noqa: SIM115
+        data = image if isinstance(image, bytes) else Path(image).read_bytes()
         files = {"image": ("query", data, "application/octet-stream")}
         return self._json("POST", f"/v1/scenes/{scene_id}/query", files=files, data={"top_k": str(top_k)})
 
