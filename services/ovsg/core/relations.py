@@ -13,9 +13,11 @@ mean). On redkitchen the cameras' up is 25 degrees off the floor's normal; the p
 Relations of an ordered pair (A, B), at most one per pair, first match wins:
 
 - ``inside``: at least ``inside_share`` of A lies over B's footprint and within B's height range,
-  and B has material under A (a container's floor or a shelf board).
-- ``on``: A rests on B: A's lowest points touch B's top surface (within ``contact_m``) over at
-  least ``min_support`` of A's lowest cells; ``under`` is its inverse (B under A).
+  B has material under A (a container's floor or a shelf board) and rises beside A on at least
+  three of its four sides.
+- ``on``: A rests on B: over at least ``min_support`` of A's lowest cells, B's top surface is right
+  below A's bottom (within ``contact_m`` plus ``hidden_bottom_share`` of A's height: the underside
+  of a ball is never seen); ``under`` is its inverse (B under A).
 - ``under``: also A beneath B without contact (a bin under a desk): over ``min_support`` of A's
   footprint B lies above A, at most ``near_m`` higher.
 - ``next_to`` (gap <= ``next_to_m``) and ``near`` (gap <= ``near_m``): symmetric, one edge per
@@ -296,7 +298,8 @@ def scene_relations(
     """Edges between the objects (segments >= 0) of a cloud; see the module docstring.
 
     Cost: one sort of the points, then per pair of objects whose boxes are within ``near_m``, a
-    k-d tree query of the smaller object's voxels (0.5 s for 1 M points and 300 objects).
+    k-d tree query of the nearer voxels: 3.7 s for 7-Scenes redkitchen (0.36 M points, 224
+    segments, 2,740 edges) on 2 cores shared with other jobs (docs/graph.md).
     """
     p = params or RelationParams()
     bodies = _bodies(np.asarray(points), np.asarray(segment), np.asarray(up, np.float64), p)
