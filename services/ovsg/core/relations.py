@@ -298,8 +298,8 @@ def scene_relations(
     """Edges between the objects (segments >= 0) of a cloud; see the module docstring.
 
     Cost: one sort of the points, then per pair of objects whose boxes are within ``near_m``, a
-    k-d tree query of the nearer voxels: 3.7 s for 7-Scenes redkitchen (0.36 M points, 224
-    segments, 2,740 edges) on 2 cores shared with other jobs (docs/graph.md).
+    k-d tree query of the nearer voxels: 1.4 s for 7-Scenes redkitchen (0.36 M points, 224
+    segments, 2,761 edges) on 2 cores shared with other jobs (docs/graph.md).
     """
     p = params or RelationParams()
     bodies = _bodies(np.asarray(points), np.asarray(segment), np.asarray(up, np.float64), p)
