@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from ovsg.common import artifacts
 from tests.integration import test_graph_api as graph_api
 from tests.integration.test_graph_api import ID, room_scene
 from tests.integration.test_query_api import Harness
@@ -106,4 +107,23 @@ def test_viewer_with_api_keys_asks_once_and_sends_the_key(serve, browser, tmp_pa
     assert search(page, "magenta")[0] == ID["cube"]
     assert page.evaluate("localStorage.getItem('ovsg.apiKey')") == "secret-1"
     page.screenshot(path=str(tmp_path / "viewer-key.png"))
+    page.close()
+
+
+def test_viewer_shows_labels_as_text_not_html(serve, browser) -> None:
+    """Labels come from users' prompt lists: one that looks like HTML stays text."""
+    api: Harness = serve()
+    scene_id = room_scene(api)
+    objects = artifacts.decode_objects(api.store.get_artifact(scene_id, artifacts.OBJECTS))
+    hostile = '<img src=x onerror="window.pwned=1">ball'
+    objects = [o.model_copy(update={"label": hostile}) if o.id == ID["ball"] else o for o in objects]
+    api.store.put_artifacts(scene_id, {artifacts.OBJECTS: artifacts.encode_objects(objects)})
+    api.store.update_scene(scene_id, progress=1.0)  # a new updated_at: the cache reloads
+    console: list[str] = []
+    page = open_page(browser, f"{api.url}/viewer?scene={scene_id}", console)
+    page.wait_for_selector("body[data-state='ready']", timeout=30_000)
+    assert search(page, "red")[0] == ID["ball"]
+    first = page.locator("#results li[data-object-id]").first
+    assert hostile in first.inner_text()
+    assert first.locator("img").count() == 0 and page.evaluate("window.pwned") is None
     page.close()

@@ -402,6 +402,13 @@ async function search() {
   drawBoxes();
 }
 
+function element(tag, className, text) {
+  const el = document.createElement(tag);
+  if (className) el.className = className;
+  if (text !== undefined) el.textContent = text;
+  return el;
+}
+
 function renderResults(text, results) {
   const list = $("#results");
   list.dataset.query = text;
@@ -416,11 +423,18 @@ function renderResults(text, results) {
     const li = document.createElement("li");
     li.dataset.objectId = hit.id;
     li.dataset.score = hit.score;
+    // Labels are user text (prompt lists): built with textContent, never as HTML.
     const [r, g, b] = objectColour(hit.id).map((v) => Math.round(v * 255));
-    const anchor = hit.anchor ? `<small>${hit.relation.replace("_", " ")} ${hit.anchor.label || "object " + hit.anchor.id}</small>` : `<small>${hit.n_points} points</small>`;
-    li.innerHTML = `<span class="rank">${k + 1}</span><span class="nothumb"></span>` +
-      `<span class="label"><span class="swatch" style="background:rgb(${r},${g},${b})"></span>${hit.label || "object " + hit.id}${anchor}</span>` +
-      `<span class="score">${hit.score.toFixed(3)}</span>`;
+    const swatch = element("span", "swatch");
+    swatch.style.background = `rgb(${r},${g},${b})`;
+    const detail = hit.anchor
+      ? `${hit.relation.replace("_", " ")} ${hit.anchor.label || "object " + hit.anchor.id}`
+      : `${hit.n_points} points`;
+    const label = element("span", "label", hit.label || `object ${hit.id}`);
+    label.prepend(swatch);
+    label.append(element("small", "", detail));
+    li.append(element("span", "rank", String(k + 1)), element("span", "nothumb"), label,
+      element("span", "score", hit.score.toFixed(3)));
     li.addEventListener("click", () => focusObject(hit.id));
     list.append(li);
     if (hit.best_view) thumbnail(hit.id).then((url) => {
