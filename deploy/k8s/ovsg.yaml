@@ -48,6 +48,8 @@ spec:
   template:
     metadata: { labels: { app: encoder } }
     spec:
+      # On SIGTERM health turns NOT_SERVING, new calls go elsewhere, calls in flight get 30 s.
+      terminationGracePeriodSeconds: 45
       containers:
         - name: encoder
           image: ovsg:latest
@@ -92,11 +94,13 @@ apiVersion: apps/v1
 kind: Deployment
 metadata: { name: ingestion }
 spec:
-  replicas: 2   # scale on the lag of the ovsg:jobs stream (e.g. KEDA's redis-streams scaler)
+  replicas: 2   # deploy/k8s/autoscaling.yaml scales it on the ovsg:jobs stream (KEDA)
   selector: { matchLabels: { app: ingestion } }
   template:
     metadata: { labels: { app: ingestion } }
     spec:
+      # On SIGTERM a worker hands its scene back within drain_grace_s (30 s), then exits.
+      terminationGracePeriodSeconds: 45
       containers:
         - name: ingestion
           image: ovsg:latest

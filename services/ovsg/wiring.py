@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from .common.encoder_client import EncoderClient
-from .common.grpc_util import GrpcServer, grpc_address
+from .common.grpc_util import GrpcServer, ServerOptions, grpc_address
 from .common.interfaces import EncoderAPI, SelectionAPI
 from .common.jobs import JobQueue, LocalJobQueue, RedisJobQueue
 from .common.schemas import IngestJob, SceneStatus
@@ -70,6 +70,14 @@ def encoder_client(settings: Settings) -> EncoderClient:
         timeout_s=settings.grpc_timeout_s,
         crops_per_request=settings.encode_batch,
         max_in_flight=settings.encode_in_flight,
+    )
+
+
+def server_options(settings: Settings) -> ServerOptions:
+    return ServerOptions(
+        max_connection_age_s=settings.grpc_max_connection_age_s,
+        max_connection_age_grace_s=settings.grpc_max_connection_age_grace_s,
+        drain_grace_s=settings.drain_grace_s,
     )
 
 
@@ -161,7 +169,8 @@ def build_encoder(settings: Settings) -> EncoderProcess:
     proc = EncoderProcess()
     proc.service = encoder_service(settings)
     proc.closers.append(proc.service.close)
-    proc.server = create_server(proc.service, grpc_address(settings.host, settings.encoder_port))
+    address = grpc_address(settings.host, settings.encoder_port)
+    proc.server = create_server(proc.service, address, server_options(settings))
     return proc
 
 
@@ -180,7 +189,8 @@ def build_selection(settings: Settings) -> SelectionProcess:
     encoder = encoder_client(settings)
     proc.closers.append(encoder.close)
     service = selection_service(settings, store, encoder)
-    proc.server = create_server(service, grpc_address(settings.host, settings.selection_port))
+    address = grpc_address(settings.host, settings.selection_port)
+    proc.server = create_server(service, address, server_options(settings))
     return proc
 
 
@@ -221,7 +231,9 @@ def build_query(settings: Settings) -> QueryProcess:
     proc.closers += [store.close, jobs.close, encoder.close]
     shared = searcher(settings, store, encoder)
     proc.app = query_app(settings, store, jobs, encoder, shared)
-    proc.grpc = create_server(shared, grpc_address(settings.host, settings.grpc_port))
+    proc.grpc = create_server(
+        shared, grpc_address(settings.host, settings.grpc_port), server_options(settings)
+    )
     return proc
 
 

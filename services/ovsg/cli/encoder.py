@@ -22,6 +22,9 @@ SETTINGS = [
     "text_cache_size",
     "text_cache_shared",
     "redis_url",
+    "grpc_max_connection_age_s",
+    "grpc_max_connection_age_grace_s",
+    "drain_grace_s",
     "log_level",
 ]
 ALIASES = {

@@ -26,6 +26,7 @@ SETTINGS = [
     "job_heartbeat_s",
     "job_reclaim_s",
     "job_max_attempts",
+    "drain_grace_s",
     "max_upload_mb",
     "grpc_timeout_s",
     "log_level",
@@ -59,6 +60,9 @@ def run(args: argparse.Namespace) -> int:
     worker.start()
     log.info("ingestion worker %s started (redis %s)", worker.consumer, settings.redis_url)
     stop.wait()
-    worker.stop()
+    worker.stop(timeout=settings.drain_grace_s)  # its scene goes back on the bus for another worker
+    if worker.alive:  # still inside a call that would not end: leave the job to a reclaim
+        log.warning("worker %s did not stop in time; its job will be reclaimed", worker.consumer)
+        return 1
     proc.close()
     return 0

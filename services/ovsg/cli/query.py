@@ -24,6 +24,9 @@ SETTINGS = [
     "max_upload_mb",
     "scene_cache_size",
     "grpc_timeout_s",
+    "grpc_max_connection_age_s",
+    "grpc_max_connection_age_grace_s",
+    "drain_grace_s",
     "log_level",
 ]
 
@@ -59,6 +62,6 @@ def run(args: argparse.Namespace) -> int:
             log_level=settings.log_level.lower(),
         )
     finally:
-        proc.grpc.stop(grace_s=5)
+        proc.grpc.stop()
         proc.close()
     return 0

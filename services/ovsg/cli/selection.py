@@ -15,6 +15,9 @@ SETTINGS = [
     "prompt_template",
     "selection_idle_s",
     "grpc_timeout_s",
+    "grpc_max_connection_age_s",
+    "grpc_max_connection_age_grace_s",
+    "drain_grace_s",
     "log_level",
 ]
 

@@ -72,27 +72,48 @@ class ServiceBinding:
     name: str
 
 
+@dataclass(frozen=True)
+class ServerOptions:
+    """How every ovsg gRPC server treats its connections (``wiring.server_options`` from Settings)."""
+
+    # Each client connection is closed (GOAWAY) after this long, +-10% jitter. Clients then connect
+    # again and re-resolve DNS, which is how replicas added under one name get traffic: gRPC
+    # re-resolves only when a connection ends. None: connections live forever.
+    max_connection_age_s: float | None = None
+    # Calls in flight on a connection being closed that way get this long to finish.
+    max_connection_age_grace_s: float = 60.0
+    # On SIGTERM: health NOT_SERVING, no new calls, calls in flight get this long.
+    drain_grace_s: float = 30.0
+
+
 class GrpcServer:
     """A gRPC server with the standard health check, built by :func:`build_server`; the one
     scaffolding every ovsg gRPC service runs on."""
 
-    def __init__(self, server: grpc.Server, port: int, health_servicer: health.HealthServicer, name: str):
+    def __init__(
+        self,
+        server: grpc.Server,
+        port: int,
+        health_servicer: health.HealthServicer,
+        name: str,
+        drain_grace_s: float = 30.0,
+    ):
         self.server, self.port, self.health, self.name = server, port, health_servicer, name
+        self.drain_grace_s = drain_grace_s
 
     def start(self) -> GrpcServer:
         self.server.start()
         log.info("%s serving gRPC on port %d", self.name, self.port)
         return self
 
-    def stop(self, grace_s: float = 10.0) -> None:
+    def stop(self, grace_s: float | None = None) -> None:
         """Drain: health says NOT_SERVING, no new calls are taken, calls in flight get ``grace_s``."""
+        grace_s = self.drain_grace_s if grace_s is None else grace_s
         log.info("%s stopping: finishing calls in flight (up to %.0f s)", self.name, grace_s)
         self.health.enter_graceful_shutdown()
         self.server.stop(grace_s).wait()
 
-    def serve_until_signal(
-        self, grace_s: float = 10.0, on_started: Callable[[int], None] | None = None
-    ) -> None:
+    def serve_until_signal(self, on_started: Callable[[int], None] | None = None) -> None:
         """Start, block until SIGTERM/SIGINT, then :meth:`stop`."""
         stop = threading.Event()
         if threading.current_thread() is threading.main_thread():
@@ -103,20 +124,31 @@ class GrpcServer:
             on_started(self.port)
         while not stop.wait(1.0):  # a timed wait keeps the main thread responsive to signals
             pass
-        self.stop(grace_s)
+        self.stop()
 
 
 def build_server(
-    address: str, services: Sequence[ServiceBinding], name: str, max_workers: int = 8
+    address: str,
+    services: Sequence[ServiceBinding],
+    name: str,
+    max_workers: int = 8,
+    options: ServerOptions | None = None,
 ) -> GrpcServer:
     """A server (not started) bound to ``address`` ("host:0" picks a free port) with every service
     in ``services`` and the health check SERVING for each of them."""
+    options = options or ServerOptions()
+    channel_args: list[tuple[str, int]] = [
+        ("grpc.max_send_message_length", MAX_MESSAGE_BYTES),
+        ("grpc.max_receive_message_length", MAX_MESSAGE_BYTES),
+    ]
+    if options.max_connection_age_s is not None:
+        channel_args += [
+            ("grpc.max_connection_age_ms", int(options.max_connection_age_s * 1000)),
+            ("grpc.max_connection_age_grace_ms", int(options.max_connection_age_grace_s * 1000)),
+        ]
     server = grpc.server(
         futures.ThreadPoolExecutor(max_workers=max_workers, thread_name_prefix=f"grpc-{name}"),
-        options=[
-            ("grpc.max_send_message_length", MAX_MESSAGE_BYTES),
-            ("grpc.max_receive_message_length", MAX_MESSAGE_BYTES),
-        ],
+        options=channel_args,
     )
     for binding in services:
         binding.add_to_server(binding.servicer, server)
@@ -127,7 +159,7 @@ def build_server(
     port = server.add_insecure_port(address)
     if port == 0:
         raise OSError(f"could not bind gRPC server to {address}")
-    return GrpcServer(server, port, health_servicer, name)
+    return GrpcServer(server, port, health_servicer, name, options.drain_grace_s)
 
 
 def grpc_address(host: str, port: int) -> str:

@@ -35,6 +35,13 @@ class JobQueue(abc.ABC):
     def touch(self, delivery_id: str, consumer: str) -> None:  # noqa: B027 - optional hook
         """Tell the bus the job is still being worked on (keeps it from being reclaimed)."""
 
+    def release(self, delivery: Delivery) -> str:
+        """Hand a claimed job back unfinished (its worker is shutting down): any worker can take it
+        at once, with the same attempt count. Returns the new delivery id."""
+        new_id = self.submit(delivery.job)
+        self.ack(delivery.id)
+        return new_id
+
     def close(self) -> None:  # noqa: B027 - optional hook
         pass
 
@@ -114,6 +121,16 @@ class RedisJobQueue(JobQueue):
         pipe.xack(keys.JOBS_STREAM, keys.JOBS_GROUP, delivery_id)
         pipe.xdel(keys.JOBS_STREAM, delivery_id)
         pipe.execute()
+
+    def release(self, delivery: Delivery) -> str:
+        # One transaction: the job is never both pending and queued, nor lost in between.
+        self._ensure_group()
+        pipe = self.r.pipeline(transaction=True)
+        pipe.xadd(keys.JOBS_STREAM, {"job": delivery.job.model_dump_json()})
+        pipe.xack(keys.JOBS_STREAM, keys.JOBS_GROUP, delivery.id)
+        pipe.xdel(keys.JOBS_STREAM, delivery.id)
+        new_id, _, _ = pipe.execute()
+        return new_id.decode()
 
     def close(self) -> None:
         self.r.close()

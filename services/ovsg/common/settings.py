@@ -56,6 +56,21 @@ class Settings(BaseSettings):
         4, ge=1, description="An archive may unpack to at most this multiple of max_upload_mb (bombs)."
     )
     grpc_timeout_s: float = Field(60.0, gt=0, description="Deadline of every inter-service gRPC call.")
+    grpc_max_connection_age_s: float | None = Field(
+        20.0,
+        gt=0,
+        description="gRPC servers close each client connection after this long (+-10%), so clients "
+        "re-resolve DNS and send to replicas added since (unset: never).",
+    )
+    grpc_max_connection_age_grace_s: float = Field(
+        60.0, gt=0, description="Calls in flight on a connection being closed get this long to finish."
+    )
+    drain_grace_s: float = Field(
+        30.0,
+        ge=0,
+        description="On SIGTERM: a gRPC server stops taking calls and lets those in flight run this long; "
+        "an ingestion worker hands its scene back and exits within this long.",
+    )
     scene_cache_size: int = Field(16, ge=1, description="Ready scenes a query process keeps decoded.")
     log_level: str = Field("INFO", description="Python log level of the service processes.")
 

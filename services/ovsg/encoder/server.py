@@ -70,8 +70,9 @@ def binding(service: EncoderService) -> grpc_util.ServiceBinding:
     )
 
 
-def create_server(service: EncoderService, address: str) -> grpc_util.GrpcServer:
+def create_server(
+    service: EncoderService, address: str, options: grpc_util.ServerOptions | None = None
+) -> grpc_util.GrpcServer:
     """The encoder server (not started) on ``address`` ("host:0" picks a free port)."""
-    return grpc_util.build_server(
-        address, [binding(service)], f"encoder {service.info().name}", max_workers=HANDLER_THREADS
-    )
+    name = f"encoder {service.info().name}"
+    return grpc_util.build_server(address, [binding(service)], name, HANDLER_THREADS, options)

@@ -43,11 +43,26 @@ _STAGE_SPAN = {
 }
 
 
-class Progress:
-    """Writes stage and overall progress to the scene record, at most every ``min_interval_s``."""
+class SceneCancelled(Exception):
+    """The worker is shutting down: raised at the scene's next progress report, so the scene stops
+    at a safe point (its scratch and selection state are cleaned up like any failure's)."""
 
-    def __init__(self, store: Store, scene_id: str, min_interval_s: float = 0.25):
+
+class Progress:
+    """Writes stage and overall progress to the scene record, at most every ``min_interval_s``.
+
+    Every stage reports progress often (per frame, per crop batch), so this is also where a
+    cancelled scene stops: ``update`` raises SceneCancelled once ``cancel`` is set."""
+
+    def __init__(
+        self,
+        store: Store,
+        scene_id: str,
+        min_interval_s: float = 0.25,
+        cancel: threading.Event | None = None,
+    ):
         self.store, self.scene_id, self.min_interval_s = store, scene_id, min_interval_s
+        self.cancel = cancel
         self.stage = Stage.loading
         self._last = 0.0
         self._lock = threading.Lock()
@@ -56,7 +71,12 @@ class Progress:
         self.stage = stage
         self.update(0.0, force=True)
 
+    def check_cancelled(self) -> None:
+        if self.cancel is not None and self.cancel.is_set():
+            raise SceneCancelled(f"scene {self.scene_id} cancelled: the worker is shutting down")
+
     def update(self, fraction: float, force: bool = False) -> None:
+        self.check_cancelled()
         now = time.monotonic()
         with self._lock:
             if not force and now - self._last < self.min_interval_s:
@@ -90,9 +110,17 @@ class ScenePipeline:
         self.max_unpacked_bytes = max_unpacked_bytes
         self.config = config or PipelineConfig()
 
-    def run(self, scene_id: str, upload_path: Path, fmt: str | None, params: SceneParams) -> dict:
-        """Build the scene; returns stats. Raises on failure (the caller records it)."""
-        progress = Progress(self.store, scene_id)
+    def run(
+        self,
+        scene_id: str,
+        upload_path: Path,
+        fmt: str | None,
+        params: SceneParams,
+        cancel: threading.Event | None = None,
+    ) -> dict:
+        """Build the scene; returns stats. Raises on failure (the caller records it), and
+        SceneCancelled soon after ``cancel`` is set."""
+        progress = Progress(self.store, scene_id, cancel=cancel)
         stats: dict = {}
         self.scratch_dir.mkdir(parents=True, exist_ok=True)
         work = Path(tempfile.mkdtemp(prefix=f"{scene_id}-", dir=self.scratch_dir))
@@ -182,6 +210,7 @@ class ScenePipeline:
 
         def submit_batch(crops: np.ndarray, views: list[ViewRef]) -> None:
             nonlocal done
+            progress.check_cancelled()  # a batch queued before a cancel is not encoded any more
             features = self.encoder.encode_images(crops)
             self.selection.add_views(scene_id, views, features)
             with lock:

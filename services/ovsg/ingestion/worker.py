@@ -19,7 +19,7 @@ from ..common.errors import OvsgError
 from ..common.jobs import Delivery, JobQueue
 from ..common.schemas import IngestJob, SceneStatus
 from ..common.store import Store
-from .pipeline import ScenePipeline
+from .pipeline import SceneCancelled, ScenePipeline
 
 log = logging.getLogger(__name__)
 
@@ -45,6 +45,7 @@ class IngestionWorker:
         self.heartbeat_s = heartbeat_s
         self.max_attempts = max_attempts
         self._stop = threading.Event()
+        self._cancel = threading.Event()  # set on stop: the scene in progress is handed back
         self._thread: threading.Thread | None = None
 
     # -- lifecycle ------------------------------------------------------------------------------
@@ -52,8 +53,12 @@ class IngestionWorker:
         self._thread = threading.Thread(target=self.run_forever, name="ingestion-worker", daemon=True)
         self._thread.start()
 
-    def stop(self, timeout: float | None = 10.0) -> None:
+    def stop(self, timeout: float | None = 30.0) -> None:
+        """Stop taking jobs; the scene in progress stops at its next progress report and its job
+        goes back on the bus for another worker to take at once (scale-in costs seconds, not a
+        reclaim timeout)."""
         self._stop.set()
+        self._cancel.set()
         if self._thread is not None:
             self._thread.join(timeout)
 
@@ -82,13 +87,20 @@ class IngestionWorker:
             self.jobs.ack(delivery.id)
             return
         self.store.update_scene(job.scene_id, status=SceneStatus.running, error=None, progress=0.0)
+        log.info("scene %s started by %s (attempt %d)", job.scene_id, self.consumer, job.attempt + 1)
         beat = threading.Event()
         heart = threading.Thread(target=self._heartbeat, args=(delivery.id, beat), daemon=True)
         heart.start()
         BUSY.set(1)
         started = time.perf_counter()
+        handed_back = False
         try:
-            stats = self.pipeline.run(job.scene_id, Path(job.upload_path), record.format, record.params)
+            stats = self.pipeline.run(
+                job.scene_id, Path(job.upload_path), record.format, record.params, cancel=self._cancel
+            )
+        except SceneCancelled:
+            self._hand_back(delivery)
+            handed_back = True
         except OvsgError as e:
             if e.transient:  # another service is down or busy: try the scene again later
                 self._retry_or_fail(delivery, e)
@@ -111,7 +123,8 @@ class IngestionWorker:
             beat.set()
             BUSY.set(0)
             SCENE_SECONDS.observe(time.perf_counter() - started)
-        self.jobs.ack(delivery.id)
+        if not handed_back:
+            self.jobs.ack(delivery.id)
 
     def _heartbeat(self, delivery_id: str, done: threading.Event) -> None:
         while not done.wait(self.heartbeat_s):
@@ -119,6 +132,15 @@ class IngestionWorker:
                 self.jobs.touch(delivery_id, self.consumer)
             except Exception:
                 log.warning("heartbeat for job %s failed", delivery_id, exc_info=True)
+
+    def _hand_back(self, delivery: Delivery) -> None:
+        job = delivery.job
+        self.store.delete_artifacts(job.scene_id)
+        if self.store.get_scene(job.scene_id) is not None:
+            self.store.update_scene(job.scene_id, status=SceneStatus.queued, stage=None, progress=0.0)
+        new_id = self.jobs.release(delivery)
+        log.info("scene %s handed back (worker %s stopping): job %s", job.scene_id, self.consumer, new_id)
+        SCENES.labels("handed_back").inc()
 
     def _fail(self, job: IngestJob, message: str) -> None:
         log.warning("scene %s failed: %s", job.scene_id, message)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import grpc
 
-from ..common.grpc_util import GrpcServer, ServiceBinding, build_server, map_errors
+from ..common.grpc_util import GrpcServer, ServerOptions, ServiceBinding, build_server, map_errors
 from ..common.limits import DEFAULT_TOP_K, check_text, check_top_k
 from ..v1 import query_pb2, query_pb2_grpc
 from .metrics import SEARCH_SECONDS
@@ -44,6 +44,6 @@ def binding(searcher: Searcher) -> ServiceBinding:
     return ServiceBinding(query_pb2_grpc.add_QueryServicer_to_server, QueryServicer(searcher), SERVICE_NAME)
 
 
-def create_server(searcher: Searcher, address: str) -> GrpcServer:
+def create_server(searcher: Searcher, address: str, options: ServerOptions | None = None) -> GrpcServer:
     """The Query server (not started) on ``address``; port 0 picks a free port."""
-    return build_server(address, [binding(searcher)], "query")
+    return build_server(address, [binding(searcher)], "query", options=options)

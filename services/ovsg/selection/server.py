@@ -6,7 +6,14 @@ import logging
 
 import grpc
 
-from ..common.grpc_util import GrpcServer, ServiceBinding, build_server, from_matrix, map_errors
+from ..common.grpc_util import (
+    GrpcServer,
+    ServerOptions,
+    ServiceBinding,
+    build_server,
+    from_matrix,
+    map_errors,
+)
 from ..common.selection_client import (
     SERVICE_NAME,
     geometry_from_proto,
@@ -53,6 +60,8 @@ def binding(service: SelectionService) -> ServiceBinding:
     )
 
 
-def create_server(service: SelectionService, address: str) -> GrpcServer:
+def create_server(
+    service: SelectionService, address: str, options: ServerOptions | None = None
+) -> GrpcServer:
     """The selection server (not started) on ``address``; port 0 picks a free port."""
-    return build_server(address, [binding(service)], "selection")
+    return build_server(address, [binding(service)], "selection", options=options)
