@@ -20,7 +20,7 @@ venv: system-deps ## create .venv and install ovsg with everything (CPU torch pi
 	@test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip 'setuptools>=77'
 	$(PY) -m pip install -q $(TORCH_PINS)
-	$(PY) -m pip install -q -e '.[clip,dev]' $(TORCH_PINS)
+	$(PY) -m pip install -q -e '.[all,dev]' $(TORCH_PINS)
 
 redis: ## start a local Redis on 127.0.0.1:6379 unless one answers
 	@redis-cli -h 127.0.0.1 -p 6379 ping >/dev/null 2>&1 || \
@@ -49,7 +49,10 @@ lint: venv ## ruff (lint + format) and mypy
 test: venv redis ## set up and run the whole test suite
 	OMP_NUM_THREADS=1 $(VENV)/bin/pytest -q
 
+test-images: venv redis ## the per-role dependency sets with torch, each from a fresh venv (slow)
+	OMP_NUM_THREADS=1 $(VENV)/bin/pytest -q -m images tests/e2e/test_roles.py
+
 demo: venv ## start the embedded server, upload a synthetic scene, ask "where is a place to sit"
 	OMP_NUM_THREADS=1 $(PY) scripts/demo.py
 
-.PHONY: help system-deps venv redis proto bench-deps bench lint test demo
+.PHONY: help system-deps venv redis proto bench-deps bench lint test test-images demo

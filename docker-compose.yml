@@ -4,9 +4,8 @@
 #   docker compose up --scale encoder=3      # three GPU encoder replicas behind one DNS name
 # Encoders are reached as dns:///encoder:50051: Docker's DNS answers with every replica's address
 # and the gRPC clients balance round robin over them (no load balancer needed).
+# Each role runs its own slim image, built from one Dockerfile (deploy/Dockerfile, --target).
 x-ovsg: &ovsg
-  image: ovsg:latest
-  build: { context: ., dockerfile: deploy/Dockerfile }
   environment: &env
     OVSG_REDIS_URL: redis://redis:6379/0
     OVSG_ENCODER_ADDR: dns:///encoder:50051
@@ -30,6 +29,9 @@ services:
 
   encoder:
     <<: *ovsg
+    image: ovsg-encoder:latest
+    build: { context: ., dockerfile: deploy/Dockerfile, target: encoder }
+    stop_grace_period: 45s   # drain: calls in flight get drain_grace_s (30 s)
     depends_on:
       redis: { condition: service_healthy }
     # Text embeddings are cached in-process and shared across replicas in Redis.
@@ -48,6 +50,8 @@ services:
 
   selection:
     <<: *ovsg
+    image: ovsg-query:latest   # the query image runs selection too (neither needs torch)
+    build: { context: ., dockerfile: deploy/Dockerfile, target: query }
     command: ["selection", "--port", "50052"]
     depends_on:
       redis: { condition: service_healthy }
@@ -58,6 +62,9 @@ services:
 
   ingestion:
     <<: *ovsg
+    image: ovsg-ingestion:latest
+    build: { context: ., dockerfile: deploy/Dockerfile, target: ingestion }
+    stop_grace_period: 45s   # a stopped worker hands its scene back to the others first
     command: ["ingestion", "--health-port", "9100"]
     depends_on:
       redis: { condition: service_healthy }
@@ -69,6 +76,8 @@ services:
 
   query:
     <<: *ovsg
+    image: ovsg-query:latest
+    build: { context: ., dockerfile: deploy/Dockerfile, target: query }
     command: ["query", "--port", "8000", "--grpc-port", "50053"]
     ports:
       - "8000:8000"

@@ -16,8 +16,15 @@ from ovsg.common.grpc_util import check_health
 
 
 class ServiceProcess:
-    def __init__(self, name: str, args: list[str], log_dir: Path, env: dict[str, str] | None = None):
-        self.name, self.args = name, args
+    def __init__(
+        self,
+        name: str,
+        args: list[str],
+        log_dir: Path,
+        env: dict[str, str] | None = None,
+        python: str = sys.executable,
+    ):
+        self.name, self.args, self.python = name, args, python
         self.log_path = Path(log_dir) / f"{name}.log"
         self.env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1", **(env or {})}
         self.proc: subprocess.Popen | None = None
@@ -26,7 +33,7 @@ class ServiceProcess:
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         self._log = open(self.log_path, "wb")  # noqa: SIM115 - closed in stop()
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "ovsg", *self.args],
+            [self.python, "-m", "ovsg", *self.args],
             stdout=self._log,
             stderr=subprocess.STDOUT,
             env=self.env,

@@ -1,6 +1,7 @@
 # ovsg on Kubernetes: encoders as a GPU Deployment behind a headless Service (clients resolve every
 # pod and balance round robin), ingestion workers scaled on stream lag, query stateless.
-# kubectl apply -f deploy/k8s/ovsg.yaml   (image: build deploy/Dockerfile and push as ovsg:latest)
+# kubectl apply -f deploy/k8s/ovsg.yaml [-f deploy/k8s/autoscaling.yaml]
+# Images: one per role from deploy/Dockerfile (--target query|ingestion|encoder), see docs/deploy.md.
 apiVersion: v1
 kind: ConfigMap
 metadata: { name: ovsg-config }
@@ -52,7 +53,7 @@ spec:
       terminationGracePeriodSeconds: 45
       containers:
         - name: encoder
-          image: ovsg:latest
+          image: ovsg-encoder:latest
           args: ["encoder", "--port", "50051", "--metrics-port", "9101", "--text-cache-shared"]
           envFrom: [{ configMapRef: { name: ovsg-config } }]
           ports: [{ containerPort: 50051 }, { containerPort: 9101, name: metrics }]
@@ -79,7 +80,7 @@ spec:
     spec:
       containers:
         - name: selection
-          image: ovsg:latest
+          image: ovsg-query:latest
           args: ["selection", "--port", "50052"]
           envFrom: [{ configMapRef: { name: ovsg-config } }]
           ports: [{ containerPort: 50052 }]
@@ -103,7 +104,7 @@ spec:
       terminationGracePeriodSeconds: 45
       containers:
         - name: ingestion
-          image: ovsg:latest
+          image: ovsg-ingestion:latest
           args: ["ingestion", "--health-port", "9100"]
           envFrom: [{ configMapRef: { name: ovsg-config } }]
           volumeMounts: [{ name: data, mountPath: /data }]
@@ -121,7 +122,7 @@ spec:
     spec:
       containers:
         - name: query
-          image: ovsg:latest
+          image: ovsg-query:latest
           args: ["query", "--port", "8000", "--grpc-port", "50053"]
           envFrom: [{ configMapRef: { name: ovsg-config } }]
           ports: [{ containerPort: 8000 }, { containerPort: 50053 }]

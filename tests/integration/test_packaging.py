@@ -14,35 +14,18 @@ import pytest
 
 from ovsg.common.settings import Settings
 from ovsg.wiring import build_embedded
-from tests.conftest import REPO, free_port
+from tests.conftest import free_port
 from tests.servers import http_server
 from tests.synthetic.scene import make_room_scene
 from tests.synthetic.writers import write_7scenes
+from tests.wheels import build_wheel
 
 pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("wheel")
-    subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "pip",
-            "wheel",
-            "-q",
-            "--no-deps",
-            "--no-build-isolation",
-            "-w",
-            str(out),
-            str(REPO),
-        ],
-        check=True,
-        capture_output=True,
-    )
-    (path,) = out.glob("ovsg-*.whl")
-    return path
+    return build_wheel(tmp_path_factory.mktemp("wheel"))
 
 
 def run_from_wheel(wheel: Path, cwd: Path, *argv: str) -> subprocess.CompletedProcess[str]:
