@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import re
+import sys
 import uuid
 from pathlib import Path
 
@@ -93,6 +94,15 @@ def test_rrd_loads_with_the_documented_snippet(api: Harness, tmp_path: Path) -> 
     columns = {name for c in points for name in c.to_record_batch().schema.names}
     assert any("Points3D:positions" in name for name in columns), columns
     assert any("Points3D:class_ids" in name for name in columns), columns
+
+
+def test_rrd_without_rerun_says_which_extra_to_install(api: Harness, monkeypatch) -> None:
+    """The query role's own dependency set has no rerun-sdk (0.5 GB): json and npz still work."""
+    scene_id = room_scene(api)
+    monkeypatch.setitem(sys.modules, "rerun", None)  # `import rerun` now raises ImportError
+    response = api.http.get(f"/v1/scenes/{scene_id}/export?format=rrd")
+    assert_error(response, 503, "unavailable", "ovsg[export]")
+    assert api.http.get(f"/v1/scenes/{scene_id}/export?format=npz").status_code == 200
 
 
 def test_export_errors(api: Harness) -> None:

@@ -88,9 +88,9 @@ def export_rrd(graph: SceneGraph, ply: bytes) -> bytes:
     through an annotation context), ``world/unassigned``, ``world/objects`` (boxes with labels) and
     ``world/edges`` (a line per relation between object centroids). Open it with ``rerun FILE``."""
     try:
-        import rerun as rr  # heavy, and only this export needs it
-    except ImportError as e:  # pragma: no cover - rerun-sdk is a dependency
-        raise Unavailable("rerun-sdk is not installed: pip install rerun-sdk") from e
+        import rerun as rr  # 0.5 GB installed, and only this export needs it: the extra ovsg[export]
+    except ImportError as e:
+        raise Unavailable("the rrd export needs rerun-sdk on the server: pip install 'ovsg[export]'") from e
     xyz, _rgb, segment = artifacts.decode_ply(ply)
     nodes = graph.nodes
     ids = np.array([n.id for n in nodes], np.int64)
