@@ -291,8 +291,10 @@ def main() -> int:
 
     threadpool_limits(1, user_api="blas")  # as in a request-serving process
     print(f"cpus={os.cpu_count()} dim={DIM} categories={CATEGORIES} top_k={TOP_K} queries={args.queries}")
-    print(f"{'objects':>9} {'engine':<11} {'ingest s':>9} {'RSS MB':>8} {'disk MB':>8} "
-          f"{'p50 ms':>8} {'p99 ms':>8} {'recall@10':>9}")
+    print(
+        f"{'objects':>9} {'engine':<11} {'ingest s':>9} {'RSS MB':>8} {'disk MB':>8} "
+        f"{'p50 ms':>8} {'p99 ms':>8} {'recall@10':>9}"
+    )
     for n in args.sizes:
         data = Synthetic(n, args.scenes)
         queries = data.queries(args.queries)
@@ -311,8 +313,11 @@ def main() -> int:
         if "ovsg" in _built:
             for n_scenes in (10, 100):
                 p50, p99, recall = filtered(data, queries, n_scenes)
-                print(f"{n:>9} {'ovsg':<11} filtered to {n_scenes} of {args.scenes} scenes: "
-                      f"p50 {p50:.2f} ms, p99 {p99:.2f} ms, recall@10 {recall:.3f}", flush=True)
+                print(
+                    f"{n:>9} {'ovsg':<11} filtered to {n_scenes} of {args.scenes} scenes: "
+                    f"p50 {p50:.2f} ms, p99 {p99:.2f} ms, recall@10 {recall:.3f}",
+                    flush=True,
+                )
             _built.clear()
     return 0
 

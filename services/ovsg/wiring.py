@@ -9,8 +9,10 @@ query and selection roles never import torch or numba).
 
 from __future__ import annotations
 
+import contextlib
 import logging
-from collections.abc import Callable
+import os
+from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -30,6 +32,7 @@ if TYPE_CHECKING:
     from .encoder.service import EncoderService
     from .ingestion.pipeline import ScenePipeline
     from .ingestion.worker import IngestionWorker
+    from .query.app import Lifespan
     from .query.search import Searcher
     from .selection.service import SelectionService
 
@@ -118,18 +121,24 @@ def worker(
 
 
 def searcher(settings: Settings, store: Store, encoder: EncoderAPI) -> Searcher:
-    from .query.scene_cache import SceneCache
-    from .query.search import Searcher
+    from .query.search import build_searcher
 
-    return Searcher(SceneCache(store, max_scenes=settings.scene_cache_size), encoder)
+    return build_searcher(
+        store, encoder, scene_cache_size=settings.scene_cache_size, text_cache_size=settings.text_cache_size
+    )
 
 
 def query_app(
-    settings: Settings, store: Store, jobs: JobQueue, encoder: EncoderAPI, shared_searcher: Searcher
+    settings: Settings,
+    store: Store,
+    jobs: JobQueue,
+    encoder: EncoderAPI,
+    shared_searcher: Searcher,
+    lifespan: Lifespan | None = None,
 ) -> FastAPI:
     from .query.app import create_app
 
-    return create_app(store, jobs, encoder, settings, searcher=shared_searcher)
+    return create_app(store, jobs, encoder, settings, searcher=shared_searcher, lifespan=lifespan)
 
 
 # --- processes -----------------------------------------------------------------------------------------
@@ -210,8 +219,10 @@ class QueryProcess(Process):
 
 
 def build_query(settings: Settings) -> QueryProcess:
-    """``ovsg query``: the REST app and the gRPC Query server (not started) over Redis, sharing
-    one scene cache."""
+    """One ``ovsg query`` process: the REST app and the gRPC Query server over Redis, sharing one
+    scene cache and cross-scene index. The app's lifespan starts the gRPC server and closes
+    everything; every worker process binds the same gRPC port (SO_REUSEPORT, gRPC's default on
+    Linux), so the kernel spreads gRPC connections over the workers as it does HTTP ones."""
     from .query.grpc_server import create_server
 
     proc = QueryProcess()
@@ -220,9 +231,35 @@ def build_query(settings: Settings) -> QueryProcess:
     encoder = encoder_client(settings)
     proc.closers += [store.close, jobs.close, encoder.close]
     shared = searcher(settings, store, encoder)
-    proc.app = query_app(settings, store, jobs, encoder, shared)
-    proc.grpc = create_server(shared, grpc_address(settings.host, settings.grpc_port))
+    grpc_server = create_server(shared, grpc_address(settings.host, settings.grpc_port))
+    proc.grpc = grpc_server
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        grpc_server.start()  # serves from its own thread pool
+        try:
+            yield
+        finally:
+            grpc_server.stop(grace_s=5)
+            proc.close()
+
+    proc.app = query_app(settings, store, jobs, encoder, shared, lifespan)
     return proc
+
+
+QUERY_WORKER_SETTINGS = "OVSG_QUERY_WORKER_SETTINGS"  # the parent's resolved Settings, as JSON
+
+
+def query_worker_app() -> FastAPI:
+    """The app factory uvicorn calls in each ``ovsg query`` worker process: the parent's settings
+    (flags included) arrive as JSON in the environment."""
+    from . import runtime
+
+    settings = Settings.model_validate_json(os.environ[QUERY_WORKER_SETTINGS])
+    runtime.configure(runtime.Role.query, settings)
+    proc = build_query(settings)
+    assert proc.app is not None
+    return proc.app
 
 
 @dataclass

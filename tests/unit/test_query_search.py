@@ -12,7 +12,7 @@ from ovsg.common.schemas import ObjectNode, SceneRecord, SceneStatus
 from ovsg.common.store import LocalStore
 from ovsg.encoder.probe import ProbeColorModel
 from ovsg.query.scene_cache import SceneCache
-from ovsg.query.search import Searcher, best_labels, rank
+from ovsg.query.search import best_labels, build_searcher, rank
 
 
 def unit_rows(*rows: list[float]) -> np.ndarray:
@@ -58,19 +58,31 @@ def store(tmp_path) -> LocalStore:
     return LocalStore(tmp_path)
 
 
-def test_cache_keeps_a_scene_until_its_record_changes(store: LocalStore) -> None:
+def test_cache_keeps_a_scene_until_the_store_announces_a_change(store: LocalStore) -> None:
     put_ready_scene(store, "a", unit_rows([1, 0], [0, 1]))
     cache = SceneCache(store)
     first = cache.get("a")
     assert cache.get("a") is first  # served from memory
     store.put_artifacts("a", {artifacts.FEATURES: artifacts.encode_matrix(unit_rows([0, 1], [1, 0]))})
-    assert cache.get("a") is first  # artifacts alone do not count; writers bump the record
+    again = cache.get("a")  # any write of the scene drops it
+    assert again is not first and again.features[0].tolist() == [0.0, 1.0]
+    assert len(cache) == 1
+    store.delete_scene("a")
+    assert len(cache) == 0
+    with pytest.raises(NotFound):
+        cache.get("a")
+
+
+def test_without_a_live_feed_the_cache_checks_the_record_per_lookup(store: LocalStore) -> None:
+    put_ready_scene(store, "a", unit_rows([1, 0], [0, 1]))
+    cache = SceneCache(store)
+    store.changes().live = False  # e.g. Redis reconnecting: no promise that changes arrive
+    first = cache.get("a")
+    cache.invalidate = lambda scene_id: None  # type: ignore[method-assign]  # changes get lost
     store.update_scene("a", stats={"v": 2})
     again = cache.get("a")
-    assert again is not first and again.features[0].tolist() == [0.0, 1.0]
-    assert len(cache) == 1  # the old version was dropped
-    cache.invalidate("a")
-    assert len(cache) == 0
+    assert again is not first and again.record.stats == {"v": 2}
+    assert cache.get("a") is again  # same record: still served from memory
 
 
 def test_cache_evicts_the_least_recently_used_scene(store: LocalStore) -> None:
@@ -111,7 +123,7 @@ def test_the_edge_limits_refuse_bad_queries() -> None:
 def test_searcher_ranks_and_labels_with_the_encoder(store: LocalStore) -> None:
     model = ProbeColorModel()
     put_ready_scene(store, "s", model.encode_texts(["green", "red", "blue"]), ids=[10, 20, 30])
-    searcher = Searcher(SceneCache(store), model)
+    searcher = build_searcher(store, model)
     hits = searcher.search("s", "something red", top_k=2)
     assert [h.object.id for h in hits] == [20, 10] and hits[0].score == pytest.approx(1.0)
     labels = searcher.label("s", ["@probe"])

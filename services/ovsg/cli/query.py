@@ -23,6 +23,9 @@ SETTINGS = [
     "api_keys",
     "max_upload_mb",
     "scene_cache_size",
+    "text_cache_size",
+    "workers",
+    "access_log",
     "grpc_timeout_s",
     "log_level",
 ]
@@ -40,25 +43,32 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
 
 
 def run(args: argparse.Namespace) -> int:
+    import os
+
     import uvicorn
 
     from .. import runtime, wiring
 
     settings = settings_module.from_args(args)
     runtime.configure(runtime.Role.query, settings)
-    proc = wiring.build_query(settings)
-    assert proc.app is not None and proc.grpc is not None
-    proc.grpc.start()  # serves from its own thread pool
-    log.info("ovsg query: REST on %s:%d, gRPC on port %d", settings.host, settings.http_port, proc.grpc.port)
-    try:
-        uvicorn.run(
-            proc.app,
-            host=settings.host,
-            port=settings.http_port,
-            workers=1,
-            log_level=settings.log_level.lower(),
-        )
-    finally:
-        proc.grpc.stop(grace_s=5)
-        proc.close()
+    # One process per CPU by default: a query is ~0.1 ms of numpy and the rest is Python serving
+    # HTTP, which one process (one GIL) runs on one core (issue 14: 1 worker 540 req/s on 2 cores).
+    workers = settings.workers or runtime.usable_cpus()
+    os.environ[wiring.QUERY_WORKER_SETTINGS] = settings.model_dump_json()
+    log.info(
+        "ovsg query: %d worker(s), REST on %s:%d, gRPC on port %d",
+        workers,
+        settings.host,
+        settings.http_port,
+        settings.grpc_port,
+    )
+    uvicorn.run(
+        "ovsg.wiring:query_worker_app",
+        factory=True,
+        host=settings.host,
+        port=settings.http_port,
+        workers=workers,
+        access_log=settings.access_log,
+        log_level=settings.log_level.lower(),
+    )
     return 0

@@ -20,6 +20,7 @@ SETTINGS = [
     "precision",
     "torch_threads",
     "api_keys",
+    "access_log",
     "max_upload_mb",
     "log_level",
 ]
@@ -51,7 +52,13 @@ def run(args: argparse.Namespace) -> int:
         settings.http_port,
     )
     try:
-        uvicorn.run(system.app, host=settings.host, port=settings.http_port, log_level="warning")  # type: ignore[arg-type]
+        uvicorn.run(
+            system.app,  # type: ignore[arg-type]
+            host=settings.host,
+            port=settings.http_port,
+            access_log=settings.access_log,
+            log_level="warning",
+        )
     finally:
         system.close()
     return 0

@@ -15,6 +15,7 @@ SCENES_INDEX = f"{PREFIX}:scenes"  # sorted set: scene id -> created_at
 JOBS_STREAM = f"{PREFIX}:jobs"
 JOBS_GROUP = "ingestion"
 PROMPT_LISTS = f"{PREFIX}:prompt-lists"  # hash: registered prompt list name -> JSON array of labels
+SCENE_CHANGES = f"{PREFIX}:scene-changes"  # pub/sub channel: the id of every scene written or deleted
 
 _SCENE_ID = re.compile(r"^[a-z0-9][a-z0-9_-]{0,63}$")
 _ARTIFACT = re.compile(r"^[A-Za-z0-9_.-]+(/[A-Za-z0-9_.-]+)?$")

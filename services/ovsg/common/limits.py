@@ -15,6 +15,7 @@ DEFAULT_TOP_K = 5
 MAX_TOP_K = 1000
 MAX_LABELS = 10_000  # labels of one /label call or prompt list, after '@name' expansion
 MAX_TEXTS_PER_REQUEST = 4096  # texts of one EncodeTexts call
+MAX_SCENES_PER_QUERY = 10_000  # scene ids named by one cross-scene query
 
 
 def check_text(text: str, what: str = "text") -> str:
@@ -29,6 +30,13 @@ def check_top_k(top_k: int) -> int:
     if not 1 <= top_k <= MAX_TOP_K:
         raise InvalidInput(f"top_k must be between 1 and {MAX_TOP_K}, got {top_k}")
     return top_k
+
+
+def check_scene_ids(scene_ids: Sequence[str]) -> list[str]:
+    """The scene ids a cross-scene query names (empty: every scene)."""
+    if len(scene_ids) > MAX_SCENES_PER_QUERY:
+        raise InvalidInput(f"at most {MAX_SCENES_PER_QUERY} scenes per query, got {len(scene_ids)}")
+    return list(scene_ids)
 
 
 def check_labels(labels: Sequence[str], what: str = "labels") -> list[str]:

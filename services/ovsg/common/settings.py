@@ -57,6 +57,12 @@ class Settings(BaseSettings):
     )
     grpc_timeout_s: float = Field(60.0, gt=0, description="Deadline of every inter-service gRPC call.")
     scene_cache_size: int = Field(16, ge=1, description="Ready scenes a query process keeps decoded.")
+    workers: int | None = Field(
+        None, ge=1, description="Processes of `ovsg query`, each serving REST and gRPC (unset: one per CPU)."
+    )
+    access_log: bool = Field(
+        False, description="Log a line per HTTP request (costs ~7 % of a cheap query's time)."
+    )
     log_level: str = Field("INFO", description="Python log level of the service processes.")
 
     # --- encoder ------------------------------------------------------------------------------------
@@ -75,7 +81,9 @@ class Settings(BaseSettings):
     encoder_max_batch: int = Field(64, ge=1, description="Rows per encoder forward pass.")
     encoder_max_wait_ms: float = Field(5.0, ge=0, description="How long a batch waits to fill up.")
     encoder_max_queue: int = Field(4096, ge=1, description="Rows waiting before callers are refused.")
-    text_cache_size: int = Field(4096, ge=0, description="Text embeddings kept in each encoder process.")
+    text_cache_size: int = Field(
+        4096, ge=0, description="Text embeddings kept in each encoder and each query process."
+    )
     text_cache_shared: bool = Field(
         False, description="Share text embeddings across encoder replicas through redis_url."
     )

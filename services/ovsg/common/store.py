@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import abc
 import json
+import logging
 import os
 import shutil
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +24,35 @@ import redis
 from . import keys
 from .errors import NotFound
 from .schemas import SceneRecord
+
+log = logging.getLogger(__name__)
+
+# Called with the id of a scene whose record or artifacts changed, or None: "any scene may have
+# changed" (the feed was interrupted and has just resumed).
+ChangeListener = Callable[[str | None], None]
+
+
+class ChangeFeed:
+    """The store's scene changes as they happen, for caches of derived state (query processes).
+
+    ``live`` is True while every later change is sure to reach the listeners; while it is False a
+    cache must check the store itself. Listeners run on the feed's thread (Redis) or the writer's
+    (directory store) and must be quick.
+    """
+
+    def __init__(self) -> None:
+        self._listeners: list[ChangeListener] = []
+        self.live = False
+
+    def add_listener(self, listener: ChangeListener) -> None:
+        self._listeners.append(listener)
+
+    def notify(self, scene_id: str | None) -> None:
+        for listener in list(self._listeners):
+            listener(scene_id)
+
+    def close(self) -> None:  # noqa: B027 - optional hook
+        pass
 
 
 class Store(abc.ABC):
@@ -86,6 +117,10 @@ class Store(abc.ABC):
     def delete_prompt_list(self, name: str) -> bool:
         """False when there was no such list."""
 
+    @abc.abstractmethod
+    def changes(self) -> ChangeFeed:
+        """The feed of this store's scene changes (one per store object, started on first use)."""
+
     def ping(self) -> bool:
         return True
 
@@ -93,21 +128,76 @@ class Store(abc.ABC):
         pass
 
 
+class RedisChangeFeed(ChangeFeed):
+    """Every write of a scene publishes its id on ``keys.SCENE_CHANGES`` in the write's own
+    MULTI/EXEC; this thread subscribes. When the subscription breaks, the feed is not live and
+    says "anything may have changed" again once it is re-subscribed, so no change is ever lost
+    to a cache: at worst it checks the store for a while."""
+
+    RETRY_S = 1.0
+
+    def __init__(self, url: str):
+        super().__init__()
+        self._url = url
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="ovsg-store-changes", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            client = redis.Redis.from_url(self._url, socket_timeout=5, health_check_interval=10)
+            pubsub = client.pubsub()
+            try:
+                pubsub.subscribe(keys.SCENE_CHANGES)
+                while not self._stop.is_set():
+                    message = pubsub.get_message(timeout=1.0)
+                    if message is None:
+                        continue
+                    if message["type"] == "subscribe":
+                        self.live = True
+                        self.notify(None)  # whatever changed before we listened
+                    elif message["type"] == "message":
+                        self.notify(message["data"].decode())
+            except redis.RedisError as e:
+                log.warning("scene change feed interrupted (%s); caches check the store meanwhile", e)
+            finally:
+                self.live = False
+                self.notify(None)
+                pubsub.close()
+                client.close()
+            self._stop.wait(self.RETRY_S)
+
+
 class RedisStore(Store):
     def __init__(self, url: str):
         self.url = url
         self.r = redis.Redis.from_url(url)
+        self._feed: RedisChangeFeed | None = None
+        self._feed_lock = threading.Lock()
 
     def ping(self) -> bool:
         return bool(self.r.ping())
 
+    def changes(self) -> ChangeFeed:
+        with self._feed_lock:
+            if self._feed is None:
+                self._feed = RedisChangeFeed(self.url)
+            return self._feed
+
     def close(self) -> None:
+        if self._feed is not None:
+            self._feed.close()
         self.r.close()
 
     def put_scene(self, record: SceneRecord) -> None:
-        pipe = self.r.pipeline(transaction=False)
+        pipe = self.r.pipeline(transaction=True)
         pipe.set(keys.scene_record(record.id), record.model_dump_json())
         pipe.zadd(keys.SCENES_INDEX, {record.id: record.created_at})
+        pipe.publish(keys.SCENE_CHANGES, record.id)
         pipe.execute()
 
     def get_scene(self, scene_id: str) -> SceneRecord | None:
@@ -126,6 +216,7 @@ class RedisStore(Store):
         for name, data in artifacts.items():
             pipe.set(keys.scene_artifact(scene_id, name), data)
             pipe.sadd(keys.scene_artifact_index(scene_id), name)
+        pipe.publish(keys.SCENE_CHANGES, scene_id)
         pipe.execute()
 
     def get_artifact(self, scene_id: str, name: str) -> bytes | None:
@@ -140,6 +231,7 @@ class RedisStore(Store):
         for name in names:
             pipe.delete(keys.scene_artifact(scene_id, name))
         pipe.delete(keys.scene_artifact_index(scene_id))
+        pipe.publish(keys.SCENE_CHANGES, scene_id)
         pipe.execute()
 
     def delete_scene(self, scene_id: str) -> bool:
@@ -148,6 +240,7 @@ class RedisStore(Store):
         pipe = self.r.pipeline(transaction=True)
         pipe.delete(keys.scene_record(scene_id))
         pipe.zrem(keys.SCENES_INDEX, scene_id)
+        pipe.publish(keys.SCENE_CHANGES, scene_id)
         pipe.execute()
         return existed
 
@@ -169,13 +262,20 @@ class LocalStore(Store):
     """A directory: ``scenes/<id>/record.json``, ``scenes/<id>/artifacts/<name>`` and
     ``prompt-lists/<name>.json``.
 
-    Files are written to a temporary name and renamed, so a reader never sees half a file.
+    Files are written to a temporary name and renamed, so a reader never sees half a file. One
+    process owns the directory (``ovsg serve``): its change feed is that process's own writes,
+    announced after each write returns to the disk, so it is always live.
     """
 
     def __init__(self, root: str | os.PathLike[str]):
         self.root = Path(root)
         (self.root / "scenes").mkdir(parents=True, exist_ok=True)
         self._lock = threading.Lock()
+        self._feed = ChangeFeed()
+        self._feed.live = True
+
+    def changes(self) -> ChangeFeed:
+        return self._feed
 
     def _scene_dir(self, scene_id: str) -> Path:
         return self.root / "scenes" / keys.check_scene_id(scene_id)
@@ -189,6 +289,7 @@ class LocalStore(Store):
 
     def put_scene(self, record: SceneRecord) -> None:
         self._write_atomic(self._scene_dir(record.id) / "record.json", record.model_dump_json().encode())
+        self._feed.notify(record.id)
 
     def get_scene(self, scene_id: str) -> SceneRecord | None:
         path = self._scene_dir(scene_id) / "record.json"
@@ -212,6 +313,7 @@ class LocalStore(Store):
         with self._lock:
             for name, data in artifacts.items():
                 self._write_atomic(self._artifact_path(scene_id, name), data)
+        self._feed.notify(scene_id)
 
     def get_artifact(self, scene_id: str, name: str) -> bytes | None:
         try:
@@ -231,11 +333,13 @@ class LocalStore(Store):
 
     def delete_artifacts(self, scene_id: str) -> None:
         shutil.rmtree(self._scene_dir(scene_id) / "artifacts", ignore_errors=True)
+        self._feed.notify(scene_id)
 
     def delete_scene(self, scene_id: str) -> bool:
         d = self._scene_dir(scene_id)
         existed = (d / "record.json").exists()
         shutil.rmtree(d, ignore_errors=True)
+        self._feed.notify(scene_id)
         return existed
 
     def _prompt_list_path(self, name: str) -> Path:

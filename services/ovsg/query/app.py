@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from contextlib import AbstractAsyncContextManager
+
 from fastapi import Depends, FastAPI
 
 from .. import __version__
@@ -13,8 +16,9 @@ from .deps import QueryContext, require_api_key
 from .http_errors import install_error_handlers
 from .metrics import MetricsMiddleware
 from .routes import health, prompt_lists, scenes, search
-from .scene_cache import SceneCache
-from .search import Searcher
+from .search import Searcher, build_searcher
+
+Lifespan = Callable[[FastAPI], AbstractAsyncContextManager[None]]
 
 
 def create_app(
@@ -24,10 +28,12 @@ def create_app(
     settings: Settings,
     *,
     searcher: Searcher | None = None,
+    lifespan: Lifespan | None = None,
 ) -> FastAPI:
     """The FastAPI app; the caller owns (and closes) store, jobs and encoder.
 
-    Pass ``searcher`` to share one scene cache with the gRPC server of the same process. The
+    Pass ``searcher`` to share one scene cache with the gRPC server of the same process, and
+    ``lifespan`` to start and stop what the process runs beside the app (``ovsg query``). The
     process should run single-threaded BLAS (``ovsg.runtime``): queries
     are small matrix products served many at a time.
     """
@@ -36,13 +42,14 @@ def create_app(
         title="ovsg",
         version=__version__,
         description="Open-vocabulary 3D scene graphs: upload RGB-D frames, ask where things are.",
+        lifespan=lifespan,
     )
     app.state.query = QueryContext(
         store=store,
         jobs=jobs,
         encoder=encoder,
         settings=settings,
-        searcher=searcher or Searcher(SceneCache(store), encoder),
+        searcher=searcher or build_searcher(store, encoder),
     )
     install_error_handlers(app)
     app.add_middleware(MetricsMiddleware)

@@ -13,6 +13,7 @@ from ..common.interfaces import EncoderAPI
 from ..common.jobs import JobQueue
 from ..common.settings import Settings
 from ..common.store import Store
+from .scope import Caller
 from .search import Searcher
 
 
@@ -25,14 +26,24 @@ class QueryContext:
     searcher: Searcher
 
 
-def get_context(request: Request) -> QueryContext:
+# Dependencies are `async def`: they never block, and a sync one costs a threadpool hop per request.
+async def get_context(request: Request) -> QueryContext:
     return request.app.state.query
 
 
 Context = Annotated[QueryContext, Depends(get_context)]
 
 
-def require_api_key(
+async def get_caller(
+    x_api_key: Annotated[str | None, Header(description="One of OVSG_API_KEYS")] = None,
+) -> Caller:
+    return Caller(api_key=x_api_key)
+
+
+CallerDep = Annotated[Caller, Depends(get_caller)]
+
+
+async def require_api_key(
     ctx: Context, x_api_key: Annotated[str | None, Header(description="One of OVSG_API_KEYS")] = None
 ) -> None:
     """No-op unless OVSG_API_KEYS is set; then the X-API-Key header must hold one of them."""

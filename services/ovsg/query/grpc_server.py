@@ -1,13 +1,16 @@
-"""gRPC ``ovsg.v1.Query``: Search with the same ranking as REST POST /v1/scenes/{id}/query."""
+"""gRPC ``ovsg.v1.Query``: Search and SearchAll, the same rankings as REST POST
+/v1/scenes/{id}/query and POST /v1/query."""
 
 from __future__ import annotations
 
 import grpc
 
+from ..common.errors import InvalidInput
 from ..common.grpc_util import GrpcServer, ServiceBinding, build_server, map_errors
-from ..common.limits import DEFAULT_TOP_K, check_text, check_top_k
+from ..common.limits import DEFAULT_TOP_K, check_scene_ids, check_text, check_top_k
 from ..v1 import query_pb2, query_pb2_grpc
 from .metrics import SEARCH_SECONDS
+from .scope import Caller
 from .search import Hit, Searcher
 
 SERVICE_NAME = "ovsg.v1.Query"
@@ -16,6 +19,7 @@ SERVICE_NAME = "ovsg.v1.Query"
 def _to_proto(hit: Hit) -> query_pb2.SearchHit:
     obj = hit.object
     return query_pb2.SearchHit(
+        scene_id=hit.scene_id,
         object_id=obj.id,
         score=hit.score,
         label=obj.label,
@@ -37,6 +41,22 @@ class QueryServicer(query_pb2_grpc.QueryServicer):
         with SEARCH_SECONDS.labels("grpc").time():
             text, top_k = check_text(request.text), check_top_k(request.top_k or DEFAULT_TOP_K)
             hits = self.searcher.search(request.scene_id, text, top_k)
+        return query_pb2.SearchReply(results=[_to_proto(hit) for hit in hits])
+
+    @map_errors
+    def SearchAll(
+        self, request: query_pb2.SearchAllRequest, context: grpc.ServicerContext
+    ) -> query_pb2.SearchReply:
+        with SEARCH_SECONDS.labels("grpc").time():
+            text, top_k = check_text(request.text), check_top_k(request.top_k or DEFAULT_TOP_K)
+            scenes = check_scene_ids(request.scene_ids) or None
+            min_score = request.min_score if request.HasField("min_score") else None
+            if min_score is not None and not -1.0 <= min_score <= 1.0:
+                raise InvalidInput(f"min_score must be between -1 and 1, got {min_score}")
+            # Calls come from inside the deployment (no API key): the scope of an anonymous caller.
+            hits = self.searcher.search_scenes(
+                text, top_k, caller=Caller(), scenes=scenes, min_score=min_score
+            )
         return query_pb2.SearchReply(results=[_to_proto(hit) for hit in hits])
 
 

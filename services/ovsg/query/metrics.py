@@ -24,6 +24,14 @@ SEARCH_SECONDS = Histogram(
     buckets=_LATENCY_BUCKETS,
 )
 UPLOAD_BYTES = Counter("ovsg_query_upload_bytes_total", "Bytes of accepted uploads")
+SCENE_CACHE = Counter(
+    "ovsg_query_scene_cache_total",
+    "Scene lookups: hit (memory, no store read), checked (record read, entry still valid), loaded",
+    ["result"],
+)
+SCENE_CHANGES = Counter(
+    "ovsg_query_scene_changes_total", "Scene changes the store's change feed delivered to this process"
+)
 
 
 def metrics_response() -> Response:

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from pydantic import BaseModel, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from ..common.limits import DEFAULT_TOP_K, MAX_LABELS, MAX_TEXT_CHARS, MAX_TOP_K
+from ..common.limits import DEFAULT_TOP_K, MAX_LABELS, MAX_SCENES_PER_QUERY, MAX_TEXT_CHARS, MAX_TOP_K
 from ..common.schemas import ObjectNode, SceneStatus
 
 
@@ -27,6 +27,32 @@ class ScoredObject(ObjectNode):
 
 class QueryResponse(BaseModel):
     results: list[ScoredObject]
+
+
+class QueryFilters(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    min_score: float | None = Field(None, ge=-1.0, le=1.0, description="Drop objects scoring below this.")
+
+
+class QueryAllRequest(QueryRequest):
+    model_config = ConfigDict(extra="forbid")
+
+    scenes: list[str] | None = Field(
+        None,
+        min_length=1,
+        max_length=MAX_SCENES_PER_QUERY,
+        description="Scene ids to rank across (each must exist and be ready); absent: every ready scene.",
+    )
+    filters: QueryFilters | None = None
+
+
+class SceneScoredObject(ScoredObject):
+    scene_id: str = Field(description="The scene the object belongs to.")
+
+
+class QueryAllResponse(BaseModel):
+    results: list[SceneScoredObject]
 
 
 class LabelRequest(BaseModel):

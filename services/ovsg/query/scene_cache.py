@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import threading
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -12,6 +13,7 @@ from ..common import artifacts
 from ..common.errors import Conflict, NotFound, OvsgError
 from ..common.schemas import ObjectNode, SceneRecord, SceneStatus
 from ..common.store import Store
+from .metrics import SCENE_CACHE, SCENE_CHANGES
 
 
 @dataclass(frozen=True)
@@ -19,6 +21,9 @@ class LoadedScene:
     record: SceneRecord
     objects: list[ObjectNode]
     features: np.ndarray  # float32 (len(objects), dim); row i belongs to objects[i]
+    # objects[i] as a JSON object without its closing brace, so a response can append fields
+    # ("score") without validating and serialising the model again per query.
+    object_json: list[str] = field(repr=False, default_factory=list)
 
 
 def require_ready(store: Store, scene_id: str) -> SceneRecord:
@@ -30,44 +35,66 @@ def require_ready(store: Store, scene_id: str) -> SceneRecord:
 
 
 class SceneCache:
-    """An LRU of :class:`LoadedScene` keyed by ``(scene_id, record.updated_at)``.
+    """An LRU of :class:`LoadedScene` per scene id, kept true by the store's change feed.
 
-    Every lookup reads the (small) status record, so a deleted or re-written scene is never
-    answered from memory; only the objects and the feature matrix are kept. Hand-written over an
-    OrderedDict because functools.lru_cache cannot drop one scene's entry on delete.
+    While the feed is live a cached scene is answered from memory with no store round trip (the
+    issue 14 measurement: reading the status record per query cost ~10 % of a query's time); any
+    write or delete of the scene, by any process, drops its entry. While the feed is not live
+    (starting, or Redis reconnecting) every lookup reads the status record and compares its
+    ``updated_at``, as before. Scenes that are not ready are never cached. Hand-written over an
+    OrderedDict because functools.lru_cache cannot drop one scene's entry.
     """
 
     def __init__(self, store: Store, max_scenes: int = 16):
         self.store = store
         self.max_scenes = max_scenes
-        self._entries: OrderedDict[tuple[str, float], LoadedScene] = OrderedDict()
+        self._entries: OrderedDict[str, LoadedScene] = OrderedDict()
         self._lock = threading.Lock()
+        self._generation = 0  # bumped by every change: a load that raced one is not kept
+        self._feed = store.changes()
+        self._feed.add_listener(self._on_change)
 
     def get(self, scene_id: str) -> LoadedScene:
+        if self._feed.live:
+            with self._lock:
+                entry = self._entries.get(scene_id)
+                if entry is not None:
+                    self._entries.move_to_end(scene_id)
+                    SCENE_CACHE.labels("hit").inc()
+                    return entry
         record = require_ready(self.store, scene_id)
-        key = (scene_id, record.updated_at)
         with self._lock:
-            if key in self._entries:
-                self._entries.move_to_end(key)
-                return self._entries[key]
+            entry = self._entries.get(scene_id)
+            if entry is not None and entry.record.updated_at == record.updated_at:
+                self._entries.move_to_end(scene_id)
+                SCENE_CACHE.labels("checked").inc()
+                return entry
+            generation = self._generation
         loaded = self._load(record)
+        SCENE_CACHE.labels("loaded").inc()
         with self._lock:
-            self._drop_locked(scene_id)  # an older version of the same scene
-            self._entries[key] = loaded
-            while len(self._entries) > self.max_scenes:
-                self._entries.popitem(last=False)
+            if generation == self._generation:
+                self._entries[scene_id] = loaded
+                self._entries.move_to_end(scene_id)
+                while len(self._entries) > self.max_scenes:
+                    self._entries.popitem(last=False)
         return loaded
 
-    def invalidate(self, scene_id: str) -> None:
+    def invalidate(self, scene_id: str | None) -> None:
+        """Forget ``scene_id`` (None: every scene)."""
         with self._lock:
-            self._drop_locked(scene_id)
+            self._generation += 1
+            if scene_id is None:
+                self._entries.clear()
+            else:
+                self._entries.pop(scene_id, None)
 
     def __len__(self) -> int:
         return len(self._entries)
 
-    def _drop_locked(self, scene_id: str) -> None:
-        for key in [k for k in self._entries if k[0] == scene_id]:
-            del self._entries[key]
+    def _on_change(self, scene_id: str | None) -> None:
+        SCENE_CHANGES.inc()
+        self.invalidate(scene_id)
 
     def _load(self, record: SceneRecord) -> LoadedScene:
         objects_raw = self._artifact(record.id, artifacts.OBJECTS)
@@ -78,7 +105,8 @@ class SceneCache:
             raise OvsgError(
                 f"scene {record.id!r}: feature matrix {features.shape} does not match {len(objects)} objects"
             )
-        return LoadedScene(record, objects, features)
+        object_json = [json.dumps(obj.model_dump())[:-1] for obj in objects]
+        return LoadedScene(record, objects, features, object_json)
 
     def _artifact(self, scene_id: str, name: str) -> bytes:
         data = self.store.get_artifact(scene_id, name)

@@ -43,6 +43,7 @@ class IndexHit:
     scene_id: str
     row: int  # the object's row in its scene's feature matrix (= position in objects.json)
     score: float
+    version: float  # what put_scene was given (the scene record's updated_at)
 
 
 @dataclass(frozen=True)
@@ -201,4 +202,5 @@ class VectorIndex:
     def _hit_locked(self, vector_id: int, score: float) -> IndexHit:
         pos = bisect.bisect_right(self._starts, vector_id) - 1
         scene = self._start_scene[pos]
-        return IndexHit(scene, vector_id - self._ranges[scene].start, score)
+        r = self._ranges[scene]
+        return IndexHit(scene, vector_id - r.start, score, r.version)

@@ -24,7 +24,7 @@ _sym_db = _symbol_database.Default()
 
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x13ovsg/v1/query.proto\x12\x07ovsg.v1\">\n\rSearchRequest\x12\x10\n\x08scene_id\x18\x01 \x01(\t\x12\x0c\n\x04text\x18\x02 \x01(\t\x12\r\n\x05top_k\x18\x03 \x01(\r\"\x84\x01\n\tSearchHit\x12\x11\n\tobject_id\x18\x01 \x01(\r\x12\r\n\x05score\x18\x02 \x01(\x02\x12\r\n\x05label\x18\x03 \x01(\t\x12\x10\n\x08n_points\x18\x04 \x01(\r\x12\x10\n\x08\x63\x65ntroid\x18\x05 \x03(\x02\x12\x10\n\x08\x61\x61\x62\x62_min\x18\x06 \x03(\x02\x12\x10\n\x08\x61\x61\x62\x62_max\x18\x07 \x03(\x02\"2\n\x0bSearchReply\x12#\n\x07results\x18\x01 \x03(\x0b\x32\x12.ovsg.v1.SearchHit2?\n\x05Query\x12\x36\n\x06Search\x12\x16.ovsg.v1.SearchRequest\x1a\x14.ovsg.v1.SearchReplyb\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x13ovsg/v1/query.proto\x12\x07ovsg.v1\">\n\rSearchRequest\x12\x10\n\x08scene_id\x18\x01 \x01(\t\x12\x0c\n\x04text\x18\x02 \x01(\t\x12\r\n\x05top_k\x18\x03 \x01(\r\"h\n\x10SearchAllRequest\x12\x0c\n\x04text\x18\x01 \x01(\t\x12\r\n\x05top_k\x18\x02 \x01(\r\x12\x11\n\tscene_ids\x18\x03 \x03(\t\x12\x16\n\tmin_score\x18\x04 \x01(\x02H\x00\x88\x01\x01\x42\x0c\n\n_min_score\"\x96\x01\n\tSearchHit\x12\x11\n\tobject_id\x18\x01 \x01(\r\x12\r\n\x05score\x18\x02 \x01(\x02\x12\r\n\x05label\x18\x03 \x01(\t\x12\x10\n\x08n_points\x18\x04 \x01(\r\x12\x10\n\x08\x63\x65ntroid\x18\x05 \x03(\x02\x12\x10\n\x08\x61\x61\x62\x62_min\x18\x06 \x03(\x02\x12\x10\n\x08\x61\x61\x62\x62_max\x18\x07 \x03(\x02\x12\x10\n\x08scene_id\x18\x08 \x01(\t\"2\n\x0bSearchReply\x12#\n\x07results\x18\x01 \x03(\x0b\x32\x12.ovsg.v1.SearchHit2}\n\x05Query\x12\x36\n\x06Search\x12\x16.ovsg.v1.SearchRequest\x1a\x14.ovsg.v1.SearchReply\x12<\n\tSearchAll\x12\x19.ovsg.v1.SearchAllRequest\x1a\x14.ovsg.v1.SearchReplyb\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -33,10 +33,12 @@ if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
   _globals['_SEARCHREQUEST']._serialized_start=32
   _globals['_SEARCHREQUEST']._serialized_end=94
-  _globals['_SEARCHHIT']._serialized_start=97
-  _globals['_SEARCHHIT']._serialized_end=229
-  _globals['_SEARCHREPLY']._serialized_start=231
-  _globals['_SEARCHREPLY']._serialized_end=281
-  _globals['_QUERY']._serialized_start=283
-  _globals['_QUERY']._serialized_end=346
+  _globals['_SEARCHALLREQUEST']._serialized_start=96
+  _globals['_SEARCHALLREQUEST']._serialized_end=200
+  _globals['_SEARCHHIT']._serialized_start=203
+  _globals['_SEARCHHIT']._serialized_end=353
+  _globals['_SEARCHREPLY']._serialized_start=355
+  _globals['_SEARCHREPLY']._serialized_end=405
+  _globals['_QUERY']._serialized_start=407
+  _globals['_QUERY']._serialized_end=532
 # @@protoc_insertion_point(module_scope)

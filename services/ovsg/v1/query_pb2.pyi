@@ -16,8 +16,20 @@ class SearchRequest(_message.Message):
     top_k: int
     def __init__(self, scene_id: _Optional[str] = ..., text: _Optional[str] = ..., top_k: _Optional[int] = ...) -> None: ...
 
+class SearchAllRequest(_message.Message):
+    __slots__ = ("text", "top_k", "scene_ids", "min_score")
+    TEXT_FIELD_NUMBER: _ClassVar[int]
+    TOP_K_FIELD_NUMBER: _ClassVar[int]
+    SCENE_IDS_FIELD_NUMBER: _ClassVar[int]
+    MIN_SCORE_FIELD_NUMBER: _ClassVar[int]
+    text: str
+    top_k: int
+    scene_ids: _containers.RepeatedScalarFieldContainer[str]
+    min_score: float
+    def __init__(self, text: _Optional[str] = ..., top_k: _Optional[int] = ..., scene_ids: _Optional[_Iterable[str]] = ..., min_score: _Optional[float] = ...) -> None: ...
+
 class SearchHit(_message.Message):
-    __slots__ = ("object_id", "score", "label", "n_points", "centroid", "aabb_min", "aabb_max")
+    __slots__ = ("object_id", "score", "label", "n_points", "centroid", "aabb_min", "aabb_max", "scene_id")
     OBJECT_ID_FIELD_NUMBER: _ClassVar[int]
     SCORE_FIELD_NUMBER: _ClassVar[int]
     LABEL_FIELD_NUMBER: _ClassVar[int]
@@ -25,6 +37,7 @@ class SearchHit(_message.Message):
     CENTROID_FIELD_NUMBER: _ClassVar[int]
     AABB_MIN_FIELD_NUMBER: _ClassVar[int]
     AABB_MAX_FIELD_NUMBER: _ClassVar[int]
+    SCENE_ID_FIELD_NUMBER: _ClassVar[int]
     object_id: int
     score: float
     label: str
@@ -32,7 +45,8 @@ class SearchHit(_message.Message):
     centroid: _containers.RepeatedScalarFieldContainer[float]
     aabb_min: _containers.RepeatedScalarFieldContainer[float]
     aabb_max: _containers.RepeatedScalarFieldContainer[float]
-    def __init__(self, object_id: _Optional[int] = ..., score: _Optional[float] = ..., label: _Optional[str] = ..., n_points: _Optional[int] = ..., centroid: _Optional[_Iterable[float]] = ..., aabb_min: _Optional[_Iterable[float]] = ..., aabb_max: _Optional[_Iterable[float]] = ...) -> None: ...
+    scene_id: str
+    def __init__(self, object_id: _Optional[int] = ..., score: _Optional[float] = ..., label: _Optional[str] = ..., n_points: _Optional[int] = ..., centroid: _Optional[_Iterable[float]] = ..., aabb_min: _Optional[_Iterable[float]] = ..., aabb_max: _Optional[_Iterable[float]] = ..., scene_id: _Optional[str] = ...) -> None: ...
 
 class SearchReply(_message.Message):
     __slots__ = ("results",)

@@ -27,6 +27,7 @@ if _version_not_supported:
 
 class QueryStub:
     """Text search over a ready scene; the same ranking as REST POST /v1/scenes/{id}/query.
+    SearchAll ranks objects across scenes, as REST POST /v1/query.
     """
 
     def __init__(self, channel):
@@ -40,13 +41,25 @@ class QueryStub:
                 request_serializer=ovsg_dot_v1_dot_query__pb2.SearchRequest.SerializeToString,
                 response_deserializer=ovsg_dot_v1_dot_query__pb2.SearchReply.FromString,
                 _registered_method=True)
+        self.SearchAll = channel.unary_unary(
+                '/ovsg.v1.Query/SearchAll',
+                request_serializer=ovsg_dot_v1_dot_query__pb2.SearchAllRequest.SerializeToString,
+                response_deserializer=ovsg_dot_v1_dot_query__pb2.SearchReply.FromString,
+                _registered_method=True)
 
 
 class QueryServicer:
     """Text search over a ready scene; the same ranking as REST POST /v1/scenes/{id}/query.
+    SearchAll ranks objects across scenes, as REST POST /v1/query.
     """
 
     def Search(self, request, context):
+        """Missing associated documentation comment in .proto file."""
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
+    def SearchAll(self, request, context):
         """Missing associated documentation comment in .proto file."""
         context.set_code(grpc.StatusCode.UNIMPLEMENTED)
         context.set_details('Method not implemented!')
@@ -60,6 +73,11 @@ def add_QueryServicer_to_server(servicer, server):
                     request_deserializer=ovsg_dot_v1_dot_query__pb2.SearchRequest.FromString,
                     response_serializer=ovsg_dot_v1_dot_query__pb2.SearchReply.SerializeToString,
             ),
+            'SearchAll': grpc.unary_unary_rpc_method_handler(
+                    servicer.SearchAll,
+                    request_deserializer=ovsg_dot_v1_dot_query__pb2.SearchAllRequest.FromString,
+                    response_serializer=ovsg_dot_v1_dot_query__pb2.SearchReply.SerializeToString,
+            ),
     }
     generic_handler = grpc.method_handlers_generic_handler(
             'ovsg.v1.Query', rpc_method_handlers)
@@ -70,6 +88,7 @@ def add_QueryServicer_to_server(servicer, server):
  # This class is part of an EXPERIMENTAL API.
 class Query:
     """Text search over a ready scene; the same ranking as REST POST /v1/scenes/{id}/query.
+    SearchAll ranks objects across scenes, as REST POST /v1/query.
     """
 
     @staticmethod
@@ -88,6 +107,33 @@ class Query:
             target,
             '/ovsg.v1.Query/Search',
             ovsg_dot_v1_dot_query__pb2.SearchRequest.SerializeToString,
+            ovsg_dot_v1_dot_query__pb2.SearchReply.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def SearchAll(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/ovsg.v1.Query/SearchAll',
+            ovsg_dot_v1_dot_query__pb2.SearchAllRequest.SerializeToString,
             ovsg_dot_v1_dot_query__pb2.SearchReply.FromString,
             options,
             channel_credentials,

@@ -1,25 +1,64 @@
-"""Text search and labelling over a ready scene's objects."""
+"""Text search and labelling: over one ready scene, and across the caller's scenes.
+
+The search routes answer JSON they assemble from each object's pre-serialised fields (LoadedScene.
+object_json): building and validating a pydantic model per hit cost more than the search itself.
+The response models stay declared for the OpenAPI schema.
+"""
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from collections.abc import Sequence
 
-from ..deps import Context
+from fastapi import APIRouter, Response
+
+from ..deps import CallerDep, Context
 from ..metrics import SEARCH_SECONDS
-from ..models import LabelAssignment, LabelRequest, QueryRequest, QueryResponse, ScoredObject
+from ..models import (
+    LabelAssignment,
+    LabelRequest,
+    QueryAllRequest,
+    QueryAllResponse,
+    QueryRequest,
+    QueryResponse,
+)
+from ..search import Hit
 
-router = APIRouter(prefix="/v1/scenes", tags=["search"])
+router = APIRouter(prefix="/v1", tags=["search"])
 
 
-@router.post("/{scene_id}/query", response_model=QueryResponse)
-def query_scene(scene_id: str, body: QueryRequest, ctx: Context) -> QueryResponse:
+def results_response(hits: Sequence[Hit], with_scene: bool) -> Response:
+    parts = []
+    for hit in hits:
+        # scene ids are [a-z0-9_-] (keys.check_scene_id): nothing to escape.
+        scene = f',"scene_id":"{hit.scene_id}"' if with_scene else ""
+        parts.append(f'{hit.scene.object_json[hit.row]}{scene},"score":{hit.score!r}}}')
+    return Response('{"results":[' + ",".join(parts) + "]}", media_type="application/json")
+
+
+@router.post("/scenes/{scene_id}/query", response_model=QueryResponse)
+def query_scene(scene_id: str, body: QueryRequest, ctx: Context) -> Response:
     """The top_k objects by cosine of their feature and the text's embedding, best first."""
     with SEARCH_SECONDS.labels("rest").time():
         hits = ctx.searcher.search(scene_id, body.text, body.top_k)
-    return QueryResponse(results=[ScoredObject(**hit.object.model_dump(), score=hit.score) for hit in hits])
+    return results_response(hits, with_scene=False)
 
 
-@router.post("/{scene_id}/label", response_model=dict[str, LabelAssignment])
+@router.post("/query", response_model=QueryAllResponse)
+def query_scenes(body: QueryAllRequest, ctx: Context, caller: CallerDep) -> Response:
+    """The top_k objects across the caller's ready scenes (or the listed ``scenes``), best first,
+    each with its ``scene_id``."""
+    with SEARCH_SECONDS.labels("rest").time():
+        hits = ctx.searcher.search_scenes(
+            body.text,
+            body.top_k,
+            caller=caller,
+            scenes=body.scenes,
+            min_score=body.filters.min_score if body.filters else None,
+        )
+    return results_response(hits, with_scene=True)
+
+
+@router.post("/scenes/{scene_id}/label", response_model=dict[str, LabelAssignment])
 def label_scene(scene_id: str, body: LabelRequest, ctx: Context) -> dict[str, LabelAssignment]:
     """Each object's best label among ``labels`` (argmax cosine), keyed by object id."""
     assignments = ctx.searcher.label(scene_id, body.labels)

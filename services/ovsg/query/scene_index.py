@@ -1,0 +1,75 @@
+"""The cross-scene index of a query process: every ready scene's features in one
+:class:`~ovsg.query.vector_index.VectorIndex`, rebuilt from the store and kept in step with it.
+
+The index is derived state, like the scene cache: the store (the ``features.npy`` artifact each
+scene's finalize writes) stays the one truth. It is built on the first cross-scene query and then
+brought up to date before every query after the store's change feed announced a change: scenes
+no longer ready (deleted, failed, being re-ingested) are removed, new or re-written ones (their
+record's ``updated_at`` moved) are read and indexed. While the feed is not live every query
+re-checks the scene list. Each scene is indexed at its record's ``updated_at``; a hit whose scene
+has moved on since is caught when its objects are read (``Searcher.search_scenes``).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+
+from ..common import artifacts
+from ..common.schemas import SceneStatus
+from ..common.store import Store
+from .vector_index import VectorIndex
+
+log = logging.getLogger(__name__)
+
+
+class SceneIndex:
+    def __init__(self, store: Store, *, min_train: int | None = None):
+        self.store = store
+        self._min_train = min_train
+        self._index: VectorIndex | None = None
+        self._lock = threading.Lock()  # one sync at a time
+        self._stale = True
+        self._feed = store.changes()
+        self._feed.add_listener(self._on_change)
+
+    def _on_change(self, scene_id: str | None) -> None:
+        self._stale = True
+
+    def mark_stale(self) -> None:
+        self._stale = True
+
+    def current(self) -> VectorIndex | None:
+        """The index with every ready scene of the store in it (None while no scene has features)."""
+        if self._stale or not self._feed.live:
+            with self._lock:
+                if self._stale or not self._feed.live:
+                    self._stale = False  # a change from here on marks it again
+                    self._sync()
+        return self._index
+
+    def _sync(self) -> None:
+        ready = {r.id: r.updated_at for r in self.store.list_scenes() if r.status is SceneStatus.ready}
+        indexed = self._index.versions() if self._index is not None else {}
+        for scene_id, version in indexed.items():
+            if ready.get(scene_id) != version:
+                self._index.remove_scene(scene_id)  # type: ignore[union-attr]
+        for scene_id, version in ready.items():
+            if indexed.get(scene_id) == version:
+                continue
+            data = self.store.get_artifact(scene_id, artifacts.FEATURES)
+            if data is None:  # deleted (or re-ingesting) since the listing: the feed says so too
+                continue
+            features = artifacts.decode_matrix(data)
+            if self._index is None:
+                kwargs = {} if self._min_train is None else {"min_train": self._min_train}
+                self._index = VectorIndex(features.shape[1], **kwargs)
+            if features.ndim != 2 or features.shape[1] != self._index.dim:
+                log.warning(
+                    "scene %s: %s features, the index holds %d-d ones; not searchable across scenes",
+                    scene_id,
+                    features.shape,
+                    self._index.dim,
+                )
+                continue
+            self._index.put_scene(scene_id, features, version)
