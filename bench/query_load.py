@@ -37,6 +37,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from pydantic import BaseModel
 
 BENCH = Path(__file__).resolve().parent
 REPO = BENCH.parent
@@ -68,10 +69,14 @@ def scene_features() -> np.ndarray:
     return m / np.linalg.norm(m, axis=1, keepdims=True)
 
 
+class MinimalQuery(BaseModel):
+    text: str
+    top_k: int = 5
+
+
 def minimal_app():  # type: ignore[no-untyped-def]
     """The peer (a uvicorn factory: `uvicorn --app-dir bench query_load:minimal_app --factory`)."""
     from fastapi import FastAPI
-    from pydantic import BaseModel
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(1, user_api="blas")
@@ -80,12 +85,8 @@ def minimal_app():  # type: ignore[no-untyped-def]
     text /= np.linalg.norm(text)  # the cached text embedding
     app = FastAPI()
 
-    class Query(BaseModel):
-        text: str
-        top_k: int = 5
-
     @app.post("/query")
-    async def query(body: Query) -> dict:
+    async def query(body: MinimalQuery) -> dict:
         scores = features @ text
         top = np.argsort(-scores)[: body.top_k]
         return {"results": [{**objects[i], "score": float(scores[i])} for i in top]}

@@ -100,6 +100,22 @@ class OvsgClient:
         ``score``), best first."""
         return self._json("POST", f"/v1/scenes/{scene_id}/query", json={"text": text, "top_k": top_k})
 
+    def query_scenes(
+        self,
+        text: str,
+        top_k: int = 5,
+        scenes: Sequence[str] | None = None,
+        min_score: float | None = None,
+    ) -> dict[str, Any]:
+        """``{"results": [...]}``: the best ``top_k`` objects across every ready scene (only
+        ``scenes`` when given), each with its ``scene_id``; ``min_score`` drops weaker ones."""
+        body: dict[str, Any] = {"text": text, "top_k": top_k}
+        if scenes is not None:
+            body["scenes"] = list(scenes)
+        if min_score is not None:
+            body["filters"] = {"min_score": min_score}
+        return self._json("POST", "/v1/query", json=body)
+
     def label(self, scene_id: str, labels: Sequence[str]) -> dict[str, dict[str, Any]]:
         """``{object_id: {"label", "score"}}``: each object's best label among ``labels``."""
         return self._json("POST", f"/v1/scenes/{scene_id}/label", json={"labels": list(labels)})

@@ -38,11 +38,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
 
     ask = subparsers.add_parser(
         "ask",
-        help="ask a ready scene where something is",
-        description="Rank a ready scene's objects by similarity to a text and print them as a table.",
+        help="ask a ready scene (or every scene: --all) where something is",
+        description="Rank a ready scene's objects by similarity to a text and print them as a table: "
+        '`ovsg ask SCENE "text"`, or across every ready scene: `ovsg ask --all "text"` (a scene column '
+        "is added; --scene ID, repeated, ranks across those scenes only).",
     )
-    ask.add_argument("scene", help="scene id")
-    ask.add_argument("text", help='what to look for, e.g. "a place to sit"')
+    ask.add_argument("words", nargs="+", metavar="[SCENE] TEXT", help="scene id and what to look for")
+    ask.add_argument("--all", action="store_true", help="rank across scenes (then give only TEXT)")
+    ask.add_argument(
+        "--scene", action="append", dest="scenes", metavar="ID", help="with --all: only these scenes"
+    )
     ask.add_argument("--top-k", type=int, default=5, help="how many objects to list (default 5)")
     _add_server_arguments(ask)
     ask.set_defaults(func=run_ask)
@@ -81,12 +86,13 @@ class ProgressBar:
             self.stream.flush()
 
 
-def format_results(results: Sequence[dict[str, Any]]) -> str:
-    """The ranked objects as a fixed-width table: rank, id, label, score, n_points, centroid."""
-    header = ("rank", "id", "label", "score", "n_points", "centroid")
+def format_results(results: Sequence[dict[str, Any]], with_scene: bool = False) -> str:
+    """The ranked objects as a fixed-width table: rank, [scene,] id, label, score, n_points, centroid."""
+    header = ("rank", *(("scene",) if with_scene else ()), "id", "label", "score", "n_points", "centroid")
     rows = [
         (
             str(rank),
+            *((str(hit["scene_id"]),) if with_scene else ()),
             str(hit["id"]),
             str(hit["label"]),
             f"{hit['score']:.4f}",
@@ -133,11 +139,17 @@ def run_ask(args: argparse.Namespace) -> int:
     from ovsg_client import OvsgClient, OvsgClientError
 
     settings = settings_module.from_args(args)
+    if len(args.words) != (1 if args.all else 2) or (args.scenes and not args.all):
+        print('usage: ovsg ask SCENE "text"  or  ovsg ask --all [--scene ID ...] "text"', file=sys.stderr)
+        return 2
     try:
         with OvsgClient(settings.server, api_key=settings.api_key) as client:
-            results = client.query(args.scene, args.text, top_k=args.top_k)["results"]
+            if args.all:
+                found = client.query_scenes(args.words[0], top_k=args.top_k, scenes=args.scenes)
+            else:
+                found = client.query(args.words[0], args.words[1], top_k=args.top_k)
     except OvsgClientError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
-    print(format_results(results))
+    print(format_results(found["results"], with_scene=args.all))
     return 0

@@ -43,6 +43,7 @@ class ChangeFeed:
     def __init__(self) -> None:
         self._listeners: list[ChangeListener] = []
         self.live = False
+        self.delivered = 0  # changes every listener has seen
 
     def add_listener(self, listener: ChangeListener) -> None:
         self._listeners.append(listener)
@@ -50,6 +51,7 @@ class ChangeFeed:
     def notify(self, scene_id: str | None) -> None:
         for listener in list(self._listeners):
             listener(scene_id)
+        self.delivered += 1
 
     def close(self) -> None:  # noqa: B027 - optional hook
         pass

@@ -53,9 +53,11 @@ def create_app(
     )
     install_error_handlers(app)
     app.add_middleware(MetricsMiddleware)
-    api_key = [Depends(require_api_key)]
-    app.include_router(scenes.router, dependencies=api_key)
+    # The key check is a dependency only when keys are set: solving it cost ~10 % of a query.
+    # Search first: routes are matched in order, and queries are the hot path.
+    api_key = [Depends(require_api_key)] if settings.api_key_set else []
     app.include_router(search.router, dependencies=api_key)
+    app.include_router(scenes.router, dependencies=api_key)
     app.include_router(prompt_lists.router, dependencies=api_key)
     app.include_router(health.router)
     return app

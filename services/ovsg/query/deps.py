@@ -27,8 +27,12 @@ class QueryContext:
 
 
 # Dependencies are `async def`: they never block, and a sync one costs a threadpool hop per request.
-async def get_context(request: Request) -> QueryContext:
+def context_of(request: Request) -> QueryContext:
     return request.app.state.query
+
+
+async def get_context(request: Request) -> QueryContext:
+    return context_of(request)
 
 
 Context = Annotated[QueryContext, Depends(get_context)]

@@ -4,6 +4,7 @@ shows every service's metrics at one /metrics)."""
 from __future__ import annotations
 
 import time
+from typing import Any
 
 from prometheus_client import CONTENT_TYPE_LATEST, REGISTRY, Counter, Histogram, generate_latest
 from starlette.responses import Response
@@ -43,6 +44,9 @@ class MetricsMiddleware:
 
     def __init__(self, app: ASGIApp):
         self.app = app
+        # Labelled children by (method, route, status): looking them up in prometheus_client per
+        # request cost as much as the query's ranking.
+        self._children: dict[tuple[str, str, int], tuple[Any, Any]] = {}
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -60,7 +64,14 @@ class MetricsMiddleware:
         try:
             await self.app(scope, receive, send_and_record_status)
         finally:
-            route = scope.get("route")
-            route_label = getattr(route, "path", "unmatched")
-            HTTP_REQUESTS.labels(scope["method"], route_label, str(status)).inc()
-            HTTP_SECONDS.labels(scope["method"], route_label).observe(time.perf_counter() - started)
+            route = getattr(scope.get("route"), "path", "unmatched")
+            key = (scope["method"], route, status)
+            children = self._children.get(key)
+            if children is None:
+                children = (
+                    HTTP_REQUESTS.labels(key[0], route, str(status)),
+                    HTTP_SECONDS.labels(key[0], route),
+                )
+                self._children[key] = children
+            children[0].inc()
+            children[1].observe(time.perf_counter() - started)

@@ -15,6 +15,8 @@ from ..common.schemas import ObjectNode, SceneRecord, SceneStatus
 from ..common.store import Store
 from .metrics import SCENE_CACHE, SCENE_CHANGES
 
+_HITS, _CHECKED, _LOADED = (SCENE_CACHE.labels(result) for result in ("hit", "checked", "loaded"))
+
 
 @dataclass(frozen=True)
 class LoadedScene:
@@ -54,24 +56,31 @@ class SceneCache:
         self._feed = store.changes()
         self._feed.add_listener(self._on_change)
 
+    def peek(self, scene_id: str) -> LoadedScene | None:
+        """The scene if memory answers for it (the feed is live and it is cached), else None."""
+        if not self._feed.live:
+            return None
+        with self._lock:
+            entry = self._entries.get(scene_id)
+            if entry is not None:
+                self._entries.move_to_end(scene_id)
+                _HITS.inc()
+            return entry
+
     def get(self, scene_id: str) -> LoadedScene:
-        if self._feed.live:
-            with self._lock:
-                entry = self._entries.get(scene_id)
-                if entry is not None:
-                    self._entries.move_to_end(scene_id)
-                    SCENE_CACHE.labels("hit").inc()
-                    return entry
+        entry = self.peek(scene_id)
+        if entry is not None:
+            return entry
         record = require_ready(self.store, scene_id)
         with self._lock:
             entry = self._entries.get(scene_id)
             if entry is not None and entry.record.updated_at == record.updated_at:
                 self._entries.move_to_end(scene_id)
-                SCENE_CACHE.labels("checked").inc()
+                _CHECKED.inc()
                 return entry
             generation = self._generation
         loaded = self._load(record)
-        SCENE_CACHE.labels("loaded").inc()
+        _LOADED.inc()
         with self._lock:
             if generation == self._generation:
                 self._entries[scene_id] = loaded
@@ -93,8 +102,8 @@ class SceneCache:
         return len(self._entries)
 
     def _on_change(self, scene_id: str | None) -> None:
-        SCENE_CHANGES.inc()
         self.invalidate(scene_id)
+        SCENE_CHANGES.inc()  # after: a caller that saw the count go up sees the entry gone
 
     def _load(self, record: SceneRecord) -> LoadedScene:
         objects_raw = self._artifact(record.id, artifacts.OBJECTS)

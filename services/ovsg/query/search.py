@@ -3,7 +3,8 @@ REST and gRPC share."""
 
 from __future__ import annotations
 
-import functools
+import threading
+from collections import OrderedDict
 from collections.abc import Sequence, Set
 from dataclasses import dataclass
 
@@ -30,7 +31,7 @@ def rank(features: np.ndarray, query: np.ndarray, top_k: int) -> list[tuple[int,
     """
     scores = features @ query
     order = np.argsort(-scores, kind="stable")[:top_k]
-    return [(int(i), float(scores[i])) for i in order]
+    return list(zip(order.tolist(), scores[order].tolist(), strict=True))
 
 
 def best_labels(features: np.ndarray, label_embeddings: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -58,6 +59,34 @@ class Hit:
 _CROSS_SCENE_ATTEMPTS = 3
 
 
+class _TextEmbeddings:
+    """An LRU of query texts' embeddings (a text always embeds the same for one model)."""
+
+    def __init__(self, encoder: EncoderAPI, max_entries: int):
+        self._encoder = encoder
+        self._max_entries = max_entries
+        self._entries: OrderedDict[str, np.ndarray] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def peek(self, text: str) -> np.ndarray | None:
+        with self._lock:
+            embedding = self._entries.get(text)
+            if embedding is not None:
+                self._entries.move_to_end(text)
+            return embedding
+
+    def embed(self, text: str) -> np.ndarray:
+        embedding = self.peek(text)
+        if embedding is None:
+            embedding = np.asarray(self._encoder.encode_texts([text]), dtype=np.float32)[0]
+            embedding.flags.writeable = False  # shared by every query for this text
+            with self._lock:
+                self._entries[text] = embedding
+                while len(self._entries) > self._max_entries:
+                    self._entries.popitem(last=False)
+        return embedding
+
+
 class Searcher:
     """Scene features from the cache (one scene) or the cross-scene index, text embeddings from
     the encoder through an in-process LRU (a text always embeds the same for one model, and a
@@ -69,14 +98,29 @@ class Searcher:
         self.cache = cache
         self.encoder = encoder
         self.index = index
-        self._embed_text = functools.lru_cache(maxsize=text_cache_size)(self._encode_one)
+        self._texts = _TextEmbeddings(encoder, text_cache_size)
+
+    def forget(self, scene_id: str) -> None:
+        """The scene was deleted by this process."""
+        self.cache.invalidate(scene_id)
+        self.index.mark_stale()
 
     def search(self, scene_id: str, text: str, top_k: int = DEFAULT_TOP_K) -> list[Hit]:
         """``text`` and ``top_k`` were checked at the edge (common.limits)."""
-        scene = self.cache.get(scene_id)
+        return self._rank(self.cache.get(scene_id), self._texts.embed(text), top_k)
+
+    def search_in_memory(self, scene_id: str, text: str, top_k: int = DEFAULT_TOP_K) -> list[Hit] | None:
+        """:meth:`search` if the scene and the text's embedding are in memory (no I/O, so an event
+        loop may call it), else None."""
+        scene, embedding = self.cache.peek(scene_id), self._texts.peek(text)
+        if scene is None or embedding is None:
+            return None
+        return self._rank(scene, embedding, top_k)
+
+    def _rank(self, scene: LoadedScene, embedding: np.ndarray, top_k: int) -> list[Hit]:
         if not scene.objects:
             return []
-        query = self._check_dim(self._embed_text(text), scene.features.shape[1], f"scene {scene_id!r} has")
+        query = self._check_dim(embedding, scene.features.shape[1], f"scene {scene.record.id!r} has")
         return [
             Hit(scene.objects[row], score, scene, row) for row, score in rank(scene.features, query, top_k)
         ]
@@ -97,7 +141,7 @@ class Searcher:
             chosen = self._choose_scenes(caller, scenes, index.versions() if index else {})
             if index is None or (chosen is not None and not chosen):
                 return []
-            query = self._check_dim(self._embed_text(text), index.dim, "the indexed scenes have")
+            query = self._check_dim(self._texts.embed(text), index.dim, "the indexed scenes have")
             found = [
                 f
                 for f in index.search(query, top_k, scenes=chosen)
@@ -158,11 +202,6 @@ class Searcher:
             for obj, b, s, ok in zip(scene.objects, best, scores, has_feature, strict=True)
         }
 
-    def _encode_one(self, text: str) -> np.ndarray:
-        embedding = np.asarray(self.encoder.encode_texts([text]), dtype=np.float32)[0]
-        embedding.flags.writeable = False  # shared by every query for this text
-        return embedding
-
     @staticmethod
     def _check_dim(embedding: np.ndarray, dim: int, whose: str) -> np.ndarray:
         if embedding.shape[0] != dim:
@@ -177,6 +216,5 @@ def build_searcher(
     store: Store, encoder: EncoderAPI, *, scene_cache_size: int = 16, text_cache_size: int = 4096
 ) -> Searcher:
     """A searcher with its own scene cache and cross-scene index over ``store``."""
-    return Searcher(
-        SceneCache(store, max_scenes=scene_cache_size), encoder, SceneIndex(store), text_cache_size
-    )
+    index = SceneIndex(store)  # first: it hears of a change before the cache counts it (metrics)
+    return Searcher(SceneCache(store, max_scenes=scene_cache_size), encoder, index, text_cache_size)

@@ -148,9 +148,10 @@ class VectorIndex:
         return n > 2 * self._trained_on  # retrain at every doubling: lists stay ~2 sqrt(N)
 
     def _retrain_locked(self, new_features: np.ndarray, new_ids: np.ndarray) -> None:
-        old_features, old_ids = self._extract_locked()
-        features = np.concatenate([old_features, new_features])
-        ids = np.concatenate([old_ids, new_ids])
+        features, ids = self._extract_locked(extra=len(new_features))
+        features[len(features) - len(new_features) :] = new_features
+        ids[len(ids) - len(new_ids) :] = new_ids
+        self._index.reset()  # its vectors are in `features` now: free them before the new index fills
         nlist = self._target_lists(len(features))
         index = self._new_index(nlist)
         sample = features
@@ -161,20 +162,23 @@ class VectorIndex:
         index.add_with_ids(features, ids)
         self._index, self._trained_on = index, len(features)
 
-    def _extract_locked(self) -> tuple[np.ndarray, np.ndarray]:
-        """Every stored vector and id, read back from the inverted lists (IVF-Flat keeps them raw)."""
+    def _extract_locked(self, extra: int) -> tuple[np.ndarray, np.ndarray]:
+        """Every stored vector and id, read back from the inverted lists (IVF-Flat keeps them raw),
+        into arrays with ``extra`` more rows left for the caller to fill."""
         lists = self._index.invlists
-        features, ids = [], []
+        total = int(self._index.ntotal)
+        features = np.empty((total + extra, self.dim), dtype=np.float32)
+        ids = np.empty(total + extra, dtype=np.int64)
+        at = 0
         for list_no in range(self._index.nlist):
             size = lists.list_size(list_no)
             if size == 0:
                 continue
-            ids.append(faiss.rev_swig_ptr(lists.get_ids(list_no), size).copy())
-            codes = faiss.rev_swig_ptr(lists.get_codes(list_no), size * lists.code_size).copy()
-            features.append(codes.view(np.float32).reshape(size, self.dim))
-        if not ids:
-            return np.zeros((0, self.dim), dtype=np.float32), np.zeros(0, dtype=np.int64)
-        return np.concatenate(features), np.concatenate(ids)
+            ids[at : at + size] = faiss.rev_swig_ptr(lists.get_ids(list_no), size)
+            codes = faiss.rev_swig_ptr(lists.get_codes(list_no), size * lists.code_size)
+            features[at : at + size] = np.frombuffer(codes, dtype=np.float32).reshape(size, self.dim)
+            at += size
+        return features, ids
 
     def _remove_locked(self, scene_id: str) -> bool:
         old = self._ranges.pop(scene_id, None)

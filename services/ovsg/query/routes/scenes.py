@@ -82,7 +82,7 @@ def delete_scene(scene_id: str, ctx: Context) -> Response:
     upload = upload_path(ctx.settings.data_dir, scene_id)
     upload_existed = upload.exists()
     upload.unlink(missing_ok=True)
-    ctx.searcher.cache.invalidate(scene_id)
+    ctx.searcher.forget(scene_id)  # this process at once; others through the store's change feed
     if not (existed or upload_existed):
         raise NotFound(f"scene {scene_id!r} does not exist")
     return Response(status_code=204)

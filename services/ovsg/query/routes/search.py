@@ -9,9 +9,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from fastapi import APIRouter, Response
+from fastapi import APIRouter, Request, Response
+from starlette.concurrency import run_in_threadpool
 
-from ..deps import CallerDep, Context
+from ..deps import CallerDep, Context, context_of
 from ..metrics import SEARCH_SECONDS
 from ..models import (
     LabelAssignment,
@@ -24,6 +25,7 @@ from ..models import (
 from ..search import Hit
 
 router = APIRouter(prefix="/v1", tags=["search"])
+_REST_SEARCH = SEARCH_SECONDS.labels("rest")
 
 
 def results_response(hits: Sequence[Hit], with_scene: bool) -> Response:
@@ -36,10 +38,17 @@ def results_response(hits: Sequence[Hit], with_scene: bool) -> Response:
 
 
 @router.post("/scenes/{scene_id}/query", response_model=QueryResponse)
-def query_scene(scene_id: str, body: QueryRequest, ctx: Context) -> Response:
+async def query_scene(scene_id: str, body: QueryRequest, request: Request) -> Response:
     """The top_k objects by cosine of their feature and the text's embedding, best first."""
-    with SEARCH_SECONDS.labels("rest").time():
-        hits = ctx.searcher.search(scene_id, body.text, body.top_k)
+    ctx = context_of(request)  # not a dependency: solving one cost ~15 % of a query
+    # On the event loop when memory answers (~0.1 ms of numpy); in the threadpool only when the
+    # store or the encoder must be asked. Measured with bench/query_load.py in one run each (2
+    # busy cores): a plain `def` handler (a threadpool hop per query) gave 0.33x the minimal app's
+    # req/s for `ovsg query` and 0.39x for `ovsg serve`, this one 1.04x and 0.64x.
+    with _REST_SEARCH.time():
+        hits = ctx.searcher.search_in_memory(scene_id, body.text, body.top_k)
+        if hits is None:
+            hits = await run_in_threadpool(ctx.searcher.search, scene_id, body.text, body.top_k)
     return results_response(hits, with_scene=False)
 
 
@@ -47,7 +56,7 @@ def query_scene(scene_id: str, body: QueryRequest, ctx: Context) -> Response:
 def query_scenes(body: QueryAllRequest, ctx: Context, caller: CallerDep) -> Response:
     """The top_k objects across the caller's ready scenes (or the listed ``scenes``), best first,
     each with its ``scene_id``."""
-    with SEARCH_SECONDS.labels("rest").time():
+    with _REST_SEARCH.time():
         hits = ctx.searcher.search_scenes(
             body.text,
             body.top_k,
