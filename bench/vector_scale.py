@@ -12,10 +12,12 @@ sees it), recall@10 against exact search. Each engine runs with its own paramete
 (nothing is tuned to this data).
 
     python bench/vector_scale.py                      # 100 k and 1 M, every engine
-    python bench/vector_scale.py --sizes 100000 --engines faiss-ivf lancedb
+    python bench/vector_scale.py --sizes 1000000 --engines ovsg ovsg-rebuild
 
 Engines: exact (numpy, single-threaded BLAS), ovsg (ovsg.query.vector_index: what the service
-runs), faiss-ivf (IVF-Flat, 4 sqrt(N) lists), faiss-hnsw, usearch (HNSW, f16), lancedb-pq and
+runs, fed scene by scene as finalize does), ovsg-rebuild (the same index built in one call, as a
+query process rebuilds it from the store at start), faiss-ivf (IVF-Flat, 4 sqrt(N) lists),
+faiss-hnsw, usearch (HNSW, f16), lancedb-pq and
 lancedb-flat (LanceDB's IVF_PQ and IVF_FLAT, embedded, on disk; scene by scene appends, then
 compaction and the index).
 """
@@ -125,6 +127,23 @@ def build_ovsg(data: Synthetic, work: Path) -> Search:
     return search
 
 
+def build_ovsg_rebuild(data: Synthetic, work: Path) -> Search:
+    """What a query process does at start: every scene read from the store and indexed in one call."""
+    from ovsg.query.vector_index import VectorIndex
+
+    index = VectorIndex(DIM)
+    scenes = [(f"s{s}", feats, 1.0) for s, feats in data.scenes()]
+    offsets = np.cumsum([0] + [len(f) for _, f, _ in scenes]).tolist()
+    starts = {name: offset for (name, _, _), offset in zip(scenes, offsets, strict=False)}
+    index.put_scenes(scenes)
+    del scenes
+
+    def search(q: np.ndarray) -> np.ndarray:
+        return np.array([starts[h.scene_id] + h.row for h in index.search(q, TOP_K)])
+
+    return search
+
+
 def _faiss_ivf_nlist(n: int) -> int:
     return int(4 * np.sqrt(n))  # faiss' guideline: 4*sqrt(N) .. 16*sqrt(N) lists
 
@@ -214,6 +233,7 @@ def build_lancedb(data: Synthetic, work: Path, index_type: str) -> Search:
 ENGINES: dict[str, Callable[[Synthetic, Path], Search]] = {
     "exact": build_exact,
     "ovsg": build_ovsg,
+    "ovsg-rebuild": build_ovsg_rebuild,
     "faiss-ivf": build_faiss_ivf,
     "faiss-hnsw": build_faiss_hnsw,
     "usearch": build_usearch,

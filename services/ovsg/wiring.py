@@ -237,6 +237,7 @@ def build_query(settings: Settings) -> QueryProcess:
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         grpc_server.start()  # serves from its own thread pool
+        shared.index.warm_in_background()
         try:
             yield
         finally:

@@ -92,3 +92,11 @@ def test_trained_index_keeps_every_vector_and_finds_the_neighbours() -> None:
     assert [(h.scene_id, h.row) for h in hits] == [
         (s, r) for s, r, _ in exact({"s7": scenes["s7"]}, query, 10)
     ]
+
+    # A rebuild from the store adds every scene in one call and trains once, on all of them.
+    rebuilt = VectorIndex(32, min_train=500)
+    rebuilt.put_scenes([(scene_id, features, 1.0) for scene_id, features in scenes.items()])
+    assert len(rebuilt) == 2900 and rebuilt.lists == round(2 * np.sqrt(2900))
+    query = scenes["s9"][3]
+    want = {(s, r) for s, r, _ in exact(scenes, query, 10)}
+    assert len(want & {(h.scene_id, h.row) for h in rebuilt.search(query, 10)}) >= 9

@@ -24,9 +24,8 @@ log = logging.getLogger(__name__)
 
 
 class SceneIndex:
-    def __init__(self, store: Store, *, min_train: int | None = None):
+    def __init__(self, store: Store):
         self.store = store
-        self._min_train = min_train
         self._index: VectorIndex | None = None
         self._lock = threading.Lock()  # one sync at a time
         self._stale = True
@@ -38,6 +37,17 @@ class SceneIndex:
 
     def mark_stale(self) -> None:
         self._stale = True
+
+    def warm_in_background(self) -> None:
+        """Build the index now, off the request path (at 1 M objects a build takes minutes)."""
+
+        def build() -> None:
+            try:
+                self.current()
+            except Exception:  # the first query will try again and answer the error
+                log.warning("building the cross-scene index failed", exc_info=True)
+
+        threading.Thread(target=build, name="ovsg-scene-index", daemon=True).start()
 
     def current(self) -> VectorIndex | None:
         """The index with every ready scene of the store in it (None while no scene has features)."""
@@ -54,6 +64,7 @@ class SceneIndex:
         for scene_id, version in indexed.items():
             if ready.get(scene_id) != version:
                 self._index.remove_scene(scene_id)  # type: ignore[union-attr]
+        batch = []
         for scene_id, version in ready.items():
             if indexed.get(scene_id) == version:
                 continue
@@ -62,8 +73,7 @@ class SceneIndex:
                 continue
             features = artifacts.decode_matrix(data)
             if self._index is None:
-                kwargs = {} if self._min_train is None else {"min_train": self._min_train}
-                self._index = VectorIndex(features.shape[1], **kwargs)
+                self._index = VectorIndex(features.shape[1])
             if features.ndim != 2 or features.shape[1] != self._index.dim:
                 log.warning(
                     "scene %s: %s features, the index holds %d-d ones; not searchable across scenes",
@@ -72,4 +82,6 @@ class SceneIndex:
                     self._index.dim,
                 )
                 continue
-            self._index.put_scene(scene_id, features, version)
+            batch.append((scene_id, features, version))
+        if batch:  # one call: a rebuild from the store trains once, not at every doubling
+            self._index.put_scenes(batch)  # type: ignore[union-attr]

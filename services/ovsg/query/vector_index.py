@@ -17,7 +17,7 @@ from __future__ import annotations
 import bisect
 import math
 import threading
-from collections.abc import Collection
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 
 import faiss
@@ -71,19 +71,32 @@ class VectorIndex:
     # --- writing ------------------------------------------------------------------------------
     def put_scene(self, scene_id: str, features: np.ndarray, version: float = 0.0) -> None:
         """Index ``features`` (n x dim, L2-normalised rows) as the scene's, replacing older ones."""
-        features = np.ascontiguousarray(features, dtype=np.float32)
-        if features.ndim != 2 or features.shape[1] != self.dim:
-            raise ValueError(f"scene {scene_id}: features {features.shape} are not (n, {self.dim})")
+        self.put_scenes([(scene_id, features, version)])
+
+    def put_scenes(self, scenes: Sequence[tuple[str, np.ndarray, float]]) -> None:
+        """:meth:`put_scene` for several scenes at once, training at most once for all of them
+        (a rebuild from the store: one k-means instead of one per doubling)."""
+        parts = []
+        for scene_id, features, _ in scenes:
+            features = np.ascontiguousarray(features, dtype=np.float32)
+            if features.ndim != 2 or features.shape[1] != self.dim:
+                raise ValueError(f"scene {scene_id}: features {features.shape} are not (n, {self.dim})")
+            parts.append(features)
         with self._lock:
-            self._remove_locked(scene_id)
-            ids = np.arange(self._next_id, self._next_id + len(features), dtype=np.int64)
-            self._ranges[scene_id] = _Range(self._next_id, len(features), version)
-            self._next_id += len(features)
+            added = []
+            for (scene_id, _, version), features in zip(scenes, parts, strict=True):
+                self._remove_locked(scene_id)
+                ids = np.arange(self._next_id, self._next_id + len(features), dtype=np.int64)
+                self._ranges[scene_id] = _Range(self._next_id, len(features), version)
+                self._next_id += len(features)
+                added.append((features, ids))
             self._reindex_ranges()
-            if self._needs_training(self._index.ntotal + len(features)):
-                self._retrain_locked(features, ids)
-            elif len(features):
-                self._index.add_with_ids(features, ids)
+            if self._needs_training(self._index.ntotal + sum(len(ids) for _, ids in added)):
+                self._retrain_locked(added)
+                return
+            for features, ids in added:
+                if len(ids):
+                    self._index.add_with_ids(features, ids)
 
     def remove_scene(self, scene_id: str) -> bool:
         with self._lock:
@@ -147,28 +160,38 @@ class VectorIndex:
             return n >= self.min_train
         return n > 2 * self._trained_on  # retrain at every doubling: lists stay ~2 sqrt(N)
 
-    def _retrain_locked(self, new_features: np.ndarray, new_ids: np.ndarray) -> None:
-        features, ids = self._extract_locked(extra=len(new_features))
-        features[len(features) - len(new_features) :] = new_features
-        ids[len(ids) - len(new_ids) :] = new_ids
-        self._index.reset()  # its vectors are in `features` now: free them before the new index fills
-        nlist = self._target_lists(len(features))
+    def _retrain_locked(self, added: list[tuple[np.ndarray, np.ndarray]]) -> None:
+        """A new inverted file, trained on a sample of every vector (stored and ``added``)."""
+        parts = [self._extract_locked(), *added]
+        self._index.reset()  # its vectors are in parts[0] now: free them before the new index fills
+        sizes = np.array([len(ids) for _, ids in parts])
+        total = int(sizes.sum())
+        nlist = self._target_lists(total)
         index = self._new_index(nlist)
-        sample = features
-        if len(features) > nlist * TRAIN_POINTS_PER_LIST:
-            rng = np.random.default_rng(0)
-            sample = features[rng.choice(len(features), nlist * TRAIN_POINTS_PER_LIST, replace=False)]
-        index.train(sample)
-        index.add_with_ids(features, ids)
-        self._index, self._trained_on = index, len(features)
+        picked = np.arange(total)
+        if total > nlist * TRAIN_POINTS_PER_LIST:
+            picked = np.sort(
+                np.random.default_rng(0).choice(total, nlist * TRAIN_POINTS_PER_LIST, replace=False)
+            )
+        ends = np.cumsum(sizes)
+        part_of = np.searchsorted(ends, picked, side="right")
+        index.train(
+            np.concatenate(
+                [parts[p][0][picked[part_of == p] - (ends[p] - sizes[p])] for p in np.unique(part_of)]
+            )
+        )
+        for features, ids in parts:
+            if len(ids):
+                index.add_with_ids(features, ids)
+        self._index, self._trained_on = index, total
 
-    def _extract_locked(self, extra: int) -> tuple[np.ndarray, np.ndarray]:
-        """Every stored vector and id, read back from the inverted lists (IVF-Flat keeps them raw),
-        into arrays with ``extra`` more rows left for the caller to fill."""
+    def _extract_locked(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every stored vector and its id, read back from the inverted lists (IVF-Flat keeps them
+        raw)."""
         lists = self._index.invlists
         total = int(self._index.ntotal)
-        features = np.empty((total + extra, self.dim), dtype=np.float32)
-        ids = np.empty(total + extra, dtype=np.int64)
+        features = np.empty((total, self.dim), dtype=np.float32)
+        ids = np.empty(total, dtype=np.int64)
         at = 0
         for list_no in range(self._index.nlist):
             size = lists.list_size(list_no)
