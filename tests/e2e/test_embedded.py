@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import zipfile
 
 import pytest
@@ -24,33 +26,48 @@ def server(tmp_path_factory):
     ).start()
     try:
         proc.wait_http(f"http://127.0.0.1:{port}/healthz")
-        yield OvsgClient(f"http://127.0.0.1:{port}"), tmp / "data", proc
+        yield OvsgClient(f"http://127.0.0.1:{port}"), tmp / "data", proc, f"http://127.0.0.1:{port}"
     finally:
         proc.stop()
 
 
 def test_synthetic_room_replica_layout(server, tmp_path) -> None:
-    client, _, _ = server
+    client, _, _, _ = server
     scene, archive = build_archive(tmp_path, "replica", "zip")
     upload_and_check_colours(client, scene, archive)
 
 
 def test_synthetic_room_7scenes_layout_as_tar_gz(server, tmp_path) -> None:
-    client, _, _ = server
+    client, _, _, _ = server
     scene, archive = build_archive(tmp_path, "7scenes", "tar.gz")
     scene_id = upload_and_check_colours(client, scene, archive)
     objects = client.objects(scene_id)
     assert all(o["best_view"] is None or len(o["best_view"]["bbox"]) == 4 for o in objects)
     with_view = next(o for o in objects if o["best_view"] is not None)
     assert client.thumbnail(scene_id, with_view["id"])[:2] == b"\xff\xd8"  # a JPEG
+
+    # Across scenes (the embedded index over the directory store): the same ranking and scores.
+    per_scene = client.query(scene_id, "the red object", top_k=3)["results"]
+    across = client.query_scenes("the red object", top_k=3, scenes=[scene_id])["results"]
+    assert across == [{**hit, "scene_id": scene_id} for hit in per_scene]
+    cli = subprocess.run(
+        [sys.executable, "-m", "ovsg", "ask", "--all", "the red object", "--server", server[3]],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert cli.returncode == 0 and cli.stdout.split("\n")[0].split()[:3] == ["rank", "scene", "id"], cli
+
     client.delete_scene(scene_id)
     with pytest.raises(OvsgClientError) as err:
         client.get_scene(scene_id)
     assert err.value.status == 404
+    everything = client.query_scenes("the red object", top_k=1000)["results"]
+    assert scene_id not in {hit["scene_id"] for hit in everything}
 
 
 def test_bad_inputs_fail_cleanly_and_the_server_keeps_running(server, tmp_path) -> None:
-    client, data_dir, proc = server
+    client, data_dir, proc, _ = server
     not_archive = tmp_path / "notes.zip"
     not_archive.write_text("this is not an archive")
     with pytest.raises(OvsgClientError) as err:
