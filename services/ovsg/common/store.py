@@ -177,7 +177,8 @@ class RedisChangeFeed(ChangeFeed):
 class RedisStore(Store):
     def __init__(self, url: str):
         self.url = url
-        self.r = redis.Redis.from_url(url)
+        # Any: redis-py types every reply as bytes | str | Awaitable; this client returns bytes.
+        self.r: Any = redis.Redis.from_url(url)
         self._feed: RedisChangeFeed | None = None
         self._feed_lock = threading.Lock()
 
