@@ -189,6 +189,7 @@ class VectorIndex:
         """Every stored vector and its id, read back from the inverted lists (IVF-Flat keeps them
         raw)."""
         lists = self._index.invlists
+        assert lists is not None  # an IVF index always has its lists
         total = int(self._index.ntotal)
         features = np.empty((total, self.dim), dtype=np.float32)
         ids = np.empty(total, dtype=np.int64)
