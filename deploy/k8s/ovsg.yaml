@@ -1,6 +1,7 @@
 # ovsg on Kubernetes: encoders as a GPU Deployment behind a headless Service (clients resolve every
 # pod and balance round robin), ingestion workers scaled on stream lag, query stateless.
-# kubectl apply -f deploy/k8s/ovsg.yaml   (image: build deploy/Dockerfile and push as ovsg:latest)
+# kubectl apply -f deploy/k8s/ovsg.yaml [-f deploy/k8s/autoscaling.yaml]
+# Images: one per role from deploy/Dockerfile (--target query|ingestion|encoder), see docs/deploy.md.
 apiVersion: v1
 kind: ConfigMap
 metadata: { name: ovsg-config }
@@ -48,9 +49,11 @@ spec:
   template:
     metadata: { labels: { app: encoder } }
     spec:
+      # On SIGTERM health turns NOT_SERVING, new calls go elsewhere, calls in flight get 30 s.
+      terminationGracePeriodSeconds: 45
       containers:
         - name: encoder
-          image: ovsg:latest
+          image: ovsg-encoder:latest
           args: ["encoder", "--port", "50051", "--metrics-port", "9101", "--text-cache-shared"]
           envFrom: [{ configMapRef: { name: ovsg-config } }]
           ports: [{ containerPort: 50051 }, { containerPort: 9101, name: metrics }]
@@ -77,7 +80,7 @@ spec:
     spec:
       containers:
         - name: selection
-          image: ovsg:latest
+          image: ovsg-query:latest
           args: ["selection", "--port", "50052"]
           envFrom: [{ configMapRef: { name: ovsg-config } }]
           ports: [{ containerPort: 50052 }]
@@ -92,14 +95,16 @@ apiVersion: apps/v1
 kind: Deployment
 metadata: { name: ingestion }
 spec:
-  replicas: 2   # scale on the lag of the ovsg:jobs stream (e.g. KEDA's redis-streams scaler)
+  replicas: 2   # deploy/k8s/autoscaling.yaml scales it on the ovsg:jobs stream (KEDA)
   selector: { matchLabels: { app: ingestion } }
   template:
     metadata: { labels: { app: ingestion } }
     spec:
+      # On SIGTERM a worker hands its scene back within drain_grace_s (30 s), then exits.
+      terminationGracePeriodSeconds: 45
       containers:
         - name: ingestion
-          image: ovsg:latest
+          image: ovsg-ingestion:latest
           args: ["ingestion", "--health-port", "9100"]
           envFrom: [{ configMapRef: { name: ovsg-config } }]
           volumeMounts: [{ name: data, mountPath: /data }]
@@ -117,7 +122,7 @@ spec:
     spec:
       containers:
         - name: query
-          image: ovsg:latest
+          image: ovsg-query:latest
           args: ["query", "--port", "8000", "--grpc-port", "50053"]
           envFrom: [{ configMapRef: { name: ovsg-config } }]
           ports: [{ containerPort: 8000 }, { containerPort: 50053 }]

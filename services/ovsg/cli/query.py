@@ -27,6 +27,9 @@ SETTINGS = [
     "workers",
     "access_log",
     "grpc_timeout_s",
+    "grpc_max_connection_age_s",
+    "grpc_max_connection_age_grace_s",
+    "drain_grace_s",
     "log_level",
 ]
 
