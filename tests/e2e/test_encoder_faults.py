@@ -62,3 +62,6 @@ def test_killing_a_replica_mid_scene_loses_and_duplicates_nothing(tmp_path) -> N
             ra = cluster.client.query(clean_id, text, top_k=len(a))["results"]
             rb = cluster.client.query(faulty_id, text, top_k=len(b))["results"]
             np.testing.assert_allclose([r["score"] for r in ra], [r["score"] for r in rb], atol=1e-5)
+        # The store is the suite's shared test Redis: later tests rank every ready scene in it.
+        for scene_id in (clean_id, faulty_id):
+            cluster.client.delete_scene(scene_id)

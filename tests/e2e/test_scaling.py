@@ -157,6 +157,9 @@ def test_encoders_join_and_leave_and_a_worker_hands_its_scene_back(tmp_path: Pat
             assert f"scene {second} started by {other}" in workers[other].log_path.read_text()
             assert done["stats"]["n_views"] == rec["stats"]["n_views"]
             assert objects(client, second) == objects(client, first)
+            # The store is the suite's shared test Redis: later tests rank every ready scene in it.
+            for scene_id in (first, second):
+                client.delete_scene(scene_id)
         finally:
             for proc in reversed(procs):
                 proc.stop()

@@ -8,7 +8,7 @@ import io
 import pytest
 
 from ovsg.cli import build_parser
-from ovsg.cli.client import ProgressBar, format_progress, format_results, parse_query
+from ovsg.cli.client import ProgressBar, QueryUsageError, format_progress, format_results, parse_query
 
 
 def test_progress_line_shows_fraction_and_stage() -> None:
@@ -52,10 +52,11 @@ def test_results_table_aligns_columns() -> None:
 @pytest.mark.parametrize(
     ("argv", "expected"),
     [
-        (["S", "cup --on table"], ("cup", "on", "table")),
-        (["S", "cup", "--next-to", "the sink"], ("cup", "next_to", "the sink")),
-        (["S", "red mug --inside 'the top drawer'"], ("red mug", "inside", "the top drawer")),
-        (["S", "a place to sit"], ("a place to sit", None, None)),
+        (["S", "cup --on table"], ("S", "cup", "on", "table")),
+        (["S", "cup", "--next-to", "the sink"], ("S", "cup", "next_to", "the sink")),
+        (["S", "red mug --inside 'the top drawer'"], ("S", "red mug", "inside", "the top drawer")),
+        (["S", "a place to sit"], ("S", "a place to sit", None, None)),
+        (["--all", "a place to sit"], (None, "a place to sit", None, None)),
     ],
 )
 def test_ask_reads_relation_flags_inside_or_outside_the_text(argv, expected) -> None:
@@ -65,8 +66,17 @@ def test_ask_reads_relation_flags_inside_or_outside_the_text(argv, expected) -> 
 
 @pytest.mark.parametrize(
     "argv",
-    [["S", "cup --on table", "--near", "sink"], ["S", "cup --on"], ["S", "red", "--image", "x.png"], ["S"]],
+    [
+        ["S", "cup --on table", "--near", "sink"],
+        ["S", "cup --on"],
+        ["S", "red", "--image", "x.png"],
+        ["S"],
+        ["S", "two", "words"],
+        ["--all", "cup --on table"],
+        ["--all", "red", "--image", "x.png"],
+        ["S", "red", "--scene", "T"],
+    ],
 )
 def test_ask_refuses_contradictory_queries(argv) -> None:
-    with pytest.raises(SystemExit, match="error"):
+    with pytest.raises(QueryUsageError, match="error"):
         parse_query(build_parser().parse_args(["ask", *argv]))

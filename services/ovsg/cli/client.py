@@ -57,13 +57,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     ask = subparsers.add_parser(
         "ask",
-        help="ask a ready scene where something is",
-        description="Rank a ready scene's objects by similarity to a text (or a picture) and print "
-        'them as a table. Relations: `ovsg ask ID "cup --on table"` or `ovsg ask ID cup --on table`.',
+        help="ask a ready scene (or every scene: --all) where something is",
+        description="Rank a ready scene's objects by similarity to a text (or a picture) and print them "
+        'as a table: `ovsg ask SCENE "text"`, or across every ready scene: `ovsg ask --all "text"` (a '
+        "scene column is added; --scene ID, repeated, ranks across those scenes only). Relations: "
+        '`ovsg ask SCENE "cup --on table"` or `ovsg ask SCENE cup --on table`.',
         formatter_class=fmt,
     )
-    ask.add_argument("scene", help="scene id")
-    ask.add_argument("text", nargs="?", default=None, help='what to look for, e.g. "a place to sit"')
+    ask.add_argument("words", nargs="+", metavar="[SCENE] TEXT", help="scene id and what to look for")
+    ask.add_argument("--all", action="store_true", help="rank across scenes (then give only TEXT)")
+    ask.add_argument(
+        "--scene", action="append", dest="scenes", metavar="ID", help="with --all: only these scenes"
+    )
     relation = ask.add_mutually_exclusive_group()
     for flag, name in RELATIONS.items():
         relation.add_argument(
@@ -173,12 +178,13 @@ class ProgressBar:
             self.stream.flush()
 
 
-def format_results(results: Sequence[dict[str, Any]]) -> str:
-    """The ranked objects as a fixed-width table: rank, id, label, score, n_points, centroid."""
-    header = ("rank", "id", "label", "score", "n_points", "centroid")
+def format_results(results: Sequence[dict[str, Any]], with_scene: bool = False) -> str:
+    """The ranked objects as a fixed-width table: rank, [scene,] id, label, score, n_points, centroid."""
+    header = ("rank", *(("scene",) if with_scene else ()), "id", "label", "score", "n_points", "centroid")
     rows = [
         (
             str(rank),
+            *((str(hit["scene_id"]),) if with_scene else ()),
             str(hit["id"]),
             str(hit["label"]),
             f"{hit['score']:.4f}",
@@ -263,43 +269,69 @@ def run_upload(args: argparse.Namespace) -> int:
     return _client_call(args, upload)
 
 
-def parse_query(args: argparse.Namespace) -> tuple[str | None, str | None, str | None]:
-    """(text, relation, anchor) from the arguments; a flag inside the text ("cup --on table") counts
-    like one outside it. SystemExit(2) with a message for a contradictory query."""
+USAGE_ASK = 'usage: ovsg ask SCENE "text"  or  ovsg ask --all [--scene ID ...] "text"'
+
+
+class QueryUsageError(ValueError):
+    """A command line that cannot be a query; ``ovsg ask`` prints it and exits 2."""
+
+
+def parse_query(args: argparse.Namespace) -> tuple[str | None, str | None, str | None, str | None]:
+    """(scene, text, relation, anchor) from the arguments (scene None with --all); a relation flag
+    inside the text ("cup --on table") counts like one outside it. QueryUsageError for a query that
+    cannot be sent."""
+    if args.all:
+        scene, words = None, args.words
+        if args.image is not None:
+            raise QueryUsageError("error: --image asks one scene, not --all")
+    else:
+        scene, words = args.words[0], args.words[1:]
+        if args.scenes:
+            raise QueryUsageError(f"error: --scene goes with --all\n{USAGE_ASK}")
+    if len(words) > 1:
+        raise QueryUsageError(f"error: quote the text\n{USAGE_ASK}")
+    text = words[0] if words else None
     relation = anchor = None
     for name in RELATIONS.values():
         if getattr(args, f"relation_{name}") is not None:
             relation, anchor = name, getattr(args, f"relation_{name}")
-    text = args.text
-    words = shlex.split(text) if text else []
-    flags = [i for i, w in enumerate(words) if w.startswith("--") and w[2:] in RELATIONS]
+    tokens = shlex.split(text) if text else []
+    flags = [i for i, w in enumerate(tokens) if w.startswith("--") and w[2:] in RELATIONS]
     if flags:
         i = flags[0]
-        if relation is not None or len(flags) > 1 or i + 1 >= len(words):
-            raise SystemExit('error: give one relation, e.g. "cup --on table"')
-        relation, anchor = RELATIONS[words[i][2:]], " ".join(words[i + 1 :])
-        text = " ".join(words[:i])
+        if relation is not None or len(flags) > 1 or i + 1 >= len(tokens):
+            raise QueryUsageError('error: give one relation, e.g. "cup --on table"')
+        relation, anchor = RELATIONS[tokens[i][2:]], " ".join(tokens[i + 1 :])
+        text = " ".join(tokens[:i])
+    if relation is not None and args.all:
+        raise QueryUsageError("error: relations need one scene's graph, not --all")
     if args.image is not None and (text or relation):
-        raise SystemExit("error: --image replaces the text; give one or the other")
+        raise QueryUsageError("error: --image replaces the text; give one or the other")
     if args.image is None and not (text and text.strip()):
-        raise SystemExit("error: say what to look for (TEXT or --image PATH)")
-    return text, relation, anchor
+        raise QueryUsageError(f"error: say what to look for (TEXT or --image PATH)\n{USAGE_ASK}")
+    return scene, text, relation, anchor
 
 
 def run_ask(args: argparse.Namespace) -> int:
-    text, relation, anchor = parse_query(args)
+    try:
+        scene, text, relation, anchor = parse_query(args)
+    except QueryUsageError as e:
+        print(e, file=sys.stderr)
+        return 2
 
     def ask(client: Any) -> int:
-        if args.image is not None:
-            answer = client.query_image(args.scene, args.image, top_k=args.top_k)
+        if args.all:
+            answer = client.query_scenes(text, top_k=args.top_k, scenes=args.scenes)
+        elif args.image is not None:
+            answer = client.query_image(scene, args.image, top_k=args.top_k)
         else:
-            answer = client.query(args.scene, text, top_k=args.top_k, relation=relation, anchor=anchor)
+            answer = client.query(scene, text, top_k=args.top_k, relation=relation, anchor=anchor)
         if args.json:
             print(json.dumps(answer, indent=2))
         elif relation is not None:
             print(format_related(answer["results"]))
         else:
-            print(format_results(answer["results"]))
+            print(format_results(answer["results"], with_scene=args.all))
         return 0
 
     return _client_call(args, ask)

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from pydantic import BaseModel, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from ..common.limits import DEFAULT_TOP_K, MAX_LABELS, MAX_TEXT_CHARS, MAX_TOP_K
+from ..common.limits import DEFAULT_TOP_K, MAX_LABELS, MAX_SCENES_PER_QUERY, MAX_TEXT_CHARS, MAX_TOP_K
 from ..common.schemas import CaptureCamera, GraphEdge, ObjectNode, Relation, SceneStatus
 
 
@@ -24,11 +24,16 @@ class RelationFilter(BaseModel):
 class QueryRequest(BaseModel):
     text: str = Field(max_length=MAX_TEXT_CHARS, description="What to look for, e.g. 'a place to sit'.")
     top_k: int = Field(DEFAULT_TOP_K, ge=1, le=MAX_TOP_K, description="How many objects to return.")
+
+    _text_not_blank = field_validator("text")(_non_blank)
+
+
+class SceneQueryRequest(QueryRequest):
+    """POST /v1/scenes/{id}/query: relations need one scene's graph, so only this query has them."""
+
     relation: RelationFilter | None = Field(
         None, description="Only objects in this relation to one of the best matches of relation.text."
     )
-
-    _text_not_blank = field_validator("text")(_non_blank)
 
 
 class ScoredObject(ObjectNode):
@@ -42,6 +47,32 @@ class RelatedObject(ScoredObject):
 
 class QueryResponse(BaseModel):
     results: list[RelatedObject | ScoredObject]
+
+
+class QueryFilters(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    min_score: float | None = Field(None, ge=-1.0, le=1.0, description="Drop objects scoring below this.")
+
+
+class QueryAllRequest(QueryRequest):
+    model_config = ConfigDict(extra="forbid")
+
+    scenes: list[str] | None = Field(
+        None,
+        min_length=1,
+        max_length=MAX_SCENES_PER_QUERY,
+        description="Scene ids to rank across (each must exist and be ready); absent: every ready scene.",
+    )
+    filters: QueryFilters | None = None
+
+
+class SceneScoredObject(ScoredObject):
+    scene_id: str = Field(description="The scene the object belongs to.")
+
+
+class QueryAllResponse(BaseModel):
+    results: list[SceneScoredObject]
 
 
 class LabelRequest(BaseModel):

@@ -20,7 +20,7 @@ from ..common.errors import Conflict, InvalidInput
 from ..common.schemas import ObjectNode
 from .graph import load_graph
 from .scene_cache import LoadedScene
-from .search import Searcher
+from .search import Hit, Searcher
 
 # Anchors: the best matches of the relation's text, at most this many, each within this share of
 # the best one's score (a "table" query should not anchor on the best-scoring wall).
@@ -33,8 +33,8 @@ MAX_IMAGE_PIXELS = 40_000_000  # decoding bombs: PIL's own limit is 179 M pixels
 class RelatedHit:
     object: ObjectNode
     score: float
-    anchor: ObjectNode | None = None
-    anchor_score: float | None = None
+    anchor: ObjectNode
+    anchor_score: float
 
 
 def _scores(scene: LoadedScene, embedding: np.ndarray) -> np.ndarray:
@@ -94,7 +94,7 @@ def _anchors(anchor_scores: np.ndarray) -> set[int]:
     return {int(r) for r in order if anchor_scores[r] >= ANCHOR_SCORE_SHARE * best}
 
 
-def image_search(searcher: Searcher, scene_id: str, image: bytes, top_k: int) -> list[RelatedHit]:
+def image_search(searcher: Searcher, scene_id: str, image: bytes, top_k: int) -> list[Hit]:
     """The scene's objects ranked by cosine with the image's embedding (``top_k`` checked at the edge)."""
     scene = searcher.cache.get(scene_id)
     pixels = model_input(image, searcher.encoder.info().input_size)
@@ -103,7 +103,7 @@ def image_search(searcher: Searcher, scene_id: str, image: bytes, top_k: int) ->
     embedding = np.asarray(searcher.encoder.encode_images(pixels[None]), np.float32)[0]
     scores = _scores(scene, embedding)
     order = np.argsort(-scores, kind="stable")[:top_k]
-    return [RelatedHit(scene.objects[int(r)], float(scores[r])) for r in order]
+    return [Hit(scene.objects[int(r)], float(scores[r]), scene, int(r)) for r in order]
 
 
 def model_input(image: bytes, size: int) -> np.ndarray:
