@@ -35,6 +35,22 @@ def free_port() -> int:
     raise RuntimeError("no free port found below the ephemeral range")
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _fresh_test_redis_db() -> None:
+    """Start every run on an empty test database: scenes, jobs and prompt lists an earlier run left
+    there (another model's features, a killed test's jobs) must not change what this run sees. The
+    database is the test one (OVSG_TEST_REDIS_URL, db 15 by default), never a service's."""
+    import redis
+
+    r = redis.Redis.from_url(TEST_REDIS_URL)
+    try:
+        r.flushdb()
+    except redis.ConnectionError:  # unit tests run without Redis; `redis_url` reports it when needed
+        pass
+    finally:
+        r.close()
+
+
 @pytest.fixture
 def redis_url() -> str:
     """The real Redis the suite runs against (db 15); skips nothing: a missing Redis is an error."""

@@ -146,3 +146,17 @@ def test_grpc_client_and_cli_rank_like_rest(api: Harness, capsys) -> None:
     assert lines[0].split() == ["rank", "scene", "id", "label", "score", "n_points", "centroid"]
     assert lines[1].split()[:5] == ["1", a, "3", "red", "1.0000"] and len(lines) == 3
     assert ovsg_main(["ask", "red", "--server", api.url]) == 2  # a scene id, or --all
+
+
+def test_a_scene_of_another_model_is_left_out_not_an_error(api: Harness) -> None:
+    """A store that outlived a model change: scenes with features of another dimension are not
+    searchable across scenes (and say so when asked for by id); the rest answer as before."""
+    other = api.ready_scene()
+    with change_delivered(api):  # the same scene, now with 512-d features (another model's)
+        api.store.put_artifacts(other, {artifacts.FEATURES: artifacts.encode_matrix(np.ones((5, 512)))})
+        api.store.update_scene(other)
+    mine = api.ready_scene()
+    assert {(mine, 3), (mine, 12)} <= set(ranked(query_all(api, top_k=1000)))
+    assert other not in {scene for scene, _ in ranked(query_all(api, top_k=1000))}
+    response = api.http.post("/v1/query", json={"text": "red", "scenes": [other]})
+    assert_error(response, 409, "conflict", "another dimension")

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import threading
+from collections.abc import Callable
 
 from ..common import artifacts
 from ..common.schemas import SceneStatus
@@ -24,8 +25,13 @@ log = logging.getLogger(__name__)
 
 
 class SceneIndex:
-    def __init__(self, store: Store):
+    """``dim``: the dimension of the encoder's embeddings. Only scenes built with a model of that
+    dimension are indexed; others (a store that outlived a model change) are skipped with a warning
+    and stay searchable one at a time once re-ingested."""
+
+    def __init__(self, store: Store, dim: Callable[[], int]):
         self.store = store
+        self._dim = dim
         self._index: VectorIndex | None = None
         self._lock = threading.Lock()  # one sync at a time
         self._stale = True
@@ -73,7 +79,7 @@ class SceneIndex:
                 continue
             features = artifacts.decode_matrix(data)
             if self._index is None:
-                self._index = VectorIndex(features.shape[1])
+                self._index = VectorIndex(self._dim())
             if features.ndim != 2 or features.shape[1] != self._index.dim:
                 log.warning(
                     "scene %s: %s features, the index holds %d-d ones; not searchable across scenes",

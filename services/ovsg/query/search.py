@@ -216,5 +216,6 @@ def build_searcher(
     store: Store, encoder: EncoderAPI, *, scene_cache_size: int = 16, text_cache_size: int = 4096
 ) -> Searcher:
     """A searcher with its own scene cache and cross-scene index over ``store``."""
-    index = SceneIndex(store)  # first: it hears of a change before the cache counts it (metrics)
+    # First: it hears of a change before the cache counts it (metrics).
+    index = SceneIndex(store, dim=lambda: encoder.info().dim)
     return Searcher(SceneCache(store, max_scenes=scene_cache_size), encoder, index, text_cache_size)
