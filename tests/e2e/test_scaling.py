@@ -9,8 +9,9 @@ Kubernetes headless Service. Two ingestion workers share the job stream.
   connections after ``grpc_max_connection_age_s`` and clients re-resolve.
 - Scale-in: while the next scene is being encoded, one encoder leaves the name and gets SIGTERM,
   and so does the ingestion worker that holds the scene. Both exit 0; the worker hands its job
-  back, the other worker takes it at once (the reclaim timeout is an hour here, so nothing else
-  could have), and the scene ends with the same objects, views and labels as the first one.
+  back with the crop batches selection already holds, the other worker takes it at once (the
+  reclaim timeout is an hour here, so nothing else could have), encodes only the rest, and the
+  scene ends with the same objects, views and labels as the first one.
 """
 
 from __future__ import annotations
@@ -36,19 +37,21 @@ pytestmark = [pytest.mark.slow, pytest.mark.redis]
 
 # A real CLIP architecture keeps encoding busy long enough to change the replica set under it.
 MODEL = "random:ViT-B-32"
-PARAMS = {**E2E_PARAMS, "max_views": 8}
+PARAMS = {**E2E_PARAMS, "max_views": 3}
 NAME = "encoder.ovsg.test"
 ADDRESSES = ["127.0.0.2", "127.0.0.3"]
 
 
 def encoded(metrics_url: str) -> float:
-    text = httpx.get(metrics_url, timeout=5).text
+    # A long timeout: a replica busy with forward passes on a loaded box answers scrapes slowly.
+    text = httpx.get(metrics_url, timeout=60).text
     m = re.search(r'^ovsg_encoder_encoded_total\{kind="image"\} ([0-9.e+]+)$', text, re.M)
     return float(m.group(1)) if m else 0.0
 
 
-def wait_until_encoding(client: OvsgClient, scene_id: str, fraction: float = 0.45) -> None:
-    """Until crops of the scene are flowing (overall progress past the start of encoding)."""
+def wait_until_encoding(client: OvsgClient, scene_id: str, fraction: float = 0.6) -> None:
+    """Until crops of the scene are flowing: the encoding stage spans 0.40-0.95 of the progress and
+    its first 30% is view association, so 0.6 means selection already holds some views."""
     deadline = time.monotonic() + 600
     while True:
         rec = client.get_scene(scene_id)
@@ -154,7 +157,17 @@ def test_encoders_join_and_leave_and_a_worker_hands_its_scene_back(tmp_path: Pat
             print(f"scale-in: scene ready {time.monotonic() - stopped:.1f} s after SIGTERM")
             assert done["status"] == "ready", done
             other = next(name for name in workers if name != holder)
-            assert f"scene {second} started by {other}" in workers[other].log_path.read_text()
+            assert (
+                f"scene {second} started by {other} (attempt 1, resuming at"
+                in workers[other].log_path.read_text()
+            )
+            # The views encoded before the hand-back were kept, the rest encoded by the other worker.
+            assert 0 < done["stats"]["n_views_resumed"] < done["stats"]["n_views"]
+            print(
+                f"scale-in: fault-free scene {rec['stats']['seconds_total']} s; handed-back scene "
+                f"{done['stats']['seconds_total']} s on the second worker, "
+                f"{done['stats']['n_views_resumed']} of {done['stats']['n_views']} views kept"
+            )
             assert done["stats"]["n_views"] == rec["stats"]["n_views"]
             assert objects(client, second) == objects(client, first)
         finally:

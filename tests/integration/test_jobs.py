@@ -9,7 +9,7 @@ import redis
 
 from ovsg.common import keys
 from ovsg.common.jobs import LocalJobQueue, RedisJobQueue
-from ovsg.common.schemas import IngestJob
+from ovsg.common.schemas import IngestJob, ResumePoint
 
 
 def _isolated_stream(monkeypatch) -> str:
@@ -55,3 +55,19 @@ def test_local_queue_fifo() -> None:
         q.submit(IngestJob(scene_id=f"s{i}", upload_path="p"))
     assert [q.claim("w").job.scene_id for _ in range(3)] == ["s0", "s1", "s2"]
     assert q.claim("w", block_ms=10) is None
+
+
+def test_release_hands_a_job_to_the_next_worker_at_once(redis_url: str, monkeypatch) -> None:
+    stream = _isolated_stream(monkeypatch)
+    q = RedisJobQueue(redis_url, reclaim_idle_ms=3_600_000)
+    q.submit(IngestJob(scene_id="s3", upload_path="/tmp/z"))
+    first = q.claim("stopping-worker", block_ms=100)
+    assert first is not None
+    resume = ResumePoint(n_views=10, n_batches=2, batches_done=[0], views_done=8)
+    q.release(first, first.job.model_copy(update={"resume": resume}))
+    again = q.claim("other", block_ms=100)  # no reclaim timeout: a new delivery
+    assert again is not None and again.id != first.id and again.job.resume == resume
+    r = redis.Redis.from_url(redis_url)
+    assert r.xpending(stream, keys.JOBS_GROUP)["pending"] == 1  # only the new delivery
+    q.ack(again.id)
+    r.delete(stream)

@@ -71,7 +71,12 @@ class SelectionAPI(Protocol):
         entropy_prompts: Sequence[str],
         label_prompts: Sequence[str],
         strategy: str = "min_entropy",
-    ) -> None: ...
+        resume: bool = False,
+    ) -> int:
+        """Start a scene and return 0; with ``resume``, keep the state of a scene begun earlier
+        and still open (a worker took over a handed-back scene) and return how many views it holds
+        (0 when there was none: it was begun anew)."""
+        ...
 
     def add_views(self, scene_id: str, views: Sequence[ViewRef], features: np.ndarray) -> int: ...
 

@@ -35,10 +35,11 @@ class JobQueue(abc.ABC):
     def touch(self, delivery_id: str, consumer: str) -> None:  # noqa: B027 - optional hook
         """Tell the bus the job is still being worked on (keeps it from being reclaimed)."""
 
-    def release(self, delivery: Delivery) -> str:
-        """Hand a claimed job back unfinished (its worker is shutting down): any worker can take it
-        at once, with the same attempt count. Returns the new delivery id."""
-        new_id = self.submit(delivery.job)
+    def release(self, delivery: Delivery, job: IngestJob | None = None) -> str:
+        """Hand a claimed job back unfinished (its worker is shutting down), as ``job`` if given
+        (e.g. with a resume point): any worker can take it at once, with the same attempt count.
+        Returns the new delivery id."""
+        new_id = self.submit(job or delivery.job)
         self.ack(delivery.id)
         return new_id
 
@@ -122,11 +123,11 @@ class RedisJobQueue(JobQueue):
         pipe.xdel(keys.JOBS_STREAM, delivery_id)
         pipe.execute()
 
-    def release(self, delivery: Delivery) -> str:
+    def release(self, delivery: Delivery, job: IngestJob | None = None) -> str:
         # One transaction: the job is never both pending and queued, nor lost in between.
         self._ensure_group()
         pipe = self.r.pipeline(transaction=True)
-        pipe.xadd(keys.JOBS_STREAM, {"job": delivery.job.model_dump_json()})
+        pipe.xadd(keys.JOBS_STREAM, {"job": (job or delivery.job).model_dump_json()})
         pipe.xack(keys.JOBS_STREAM, keys.JOBS_GROUP, delivery.id)
         pipe.xdel(keys.JOBS_STREAM, delivery.id)
         new_id, _, _ = pipe.execute()

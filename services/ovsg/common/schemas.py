@@ -100,9 +100,20 @@ class ObjectNode(BaseModel):
     n_views: int = 0
 
 
+class ResumePoint(BaseModel):
+    """Where a handed-back scene stopped encoding: its views came in ``n_batches`` crop batches
+    (fixed by the scene's data and params) and selection holds those of ``batches_done``."""
+
+    n_views: int
+    n_batches: int
+    batches_done: list[int]
+    views_done: int
+
+
 class IngestJob(BaseModel):
     """What the query API puts on the job bus for one upload."""
 
     scene_id: str
     upload_path: str
     attempt: int = 0
+    resume: ResumePoint | None = None  # set when a stopping worker handed the scene back

@@ -110,14 +110,16 @@ class SelectionClient:
         entropy_prompts: Sequence[str],
         label_prompts: Sequence[str],
         strategy: str = "min_entropy",
-    ) -> None:
+        resume: bool = False,
+    ) -> int:
         request = selection_pb2.BeginSceneRequest(
             scene_id=scene_id,
             entropy_prompts=list(entropy_prompts),
             label_prompts=list(label_prompts),
             strategy=strategy,
+            resume=resume,
         )
-        self._call(self._stub.BeginScene, request)
+        return int(self._call(self._stub.BeginScene, request).views)
 
     def add_views(self, scene_id: str, views: Sequence[ViewRef], features: np.ndarray) -> int:
         request = selection_pb2.AddViewsRequest(

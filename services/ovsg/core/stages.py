@@ -122,6 +122,13 @@ def crop_batches(
         yield np.stack(buf_crops), buf_views
 
 
+def batch_sizes(n_views: int, batch: int) -> list[int]:
+    """Views in each batch ``crop_batches`` yields for a table of ``n_views`` (its k-th batch is the
+    same every time: the order is fixed by the table)."""
+    full, rest = divmod(n_views, batch)
+    return [batch] * full + ([rest] if rest else [])
+
+
 def object_geometry(points: np.ndarray, labels: np.ndarray, n_segments: int) -> list[ObjectGeometry]:
     """Size, centroid and axis-aligned box of every segment 0..n_segments-1."""
     order = np.argsort(labels, kind="stable")

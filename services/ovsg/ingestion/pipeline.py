@@ -20,7 +20,7 @@ import numpy as np
 from ..common import artifacts
 from ..common.interfaces import EncoderAPI, SelectedView, SelectionAPI, ViewRef
 from ..common.prompts import default_entropy_prompts, default_label_prompts
-from ..common.schemas import SceneParams, Stage
+from ..common.schemas import ResumePoint, SceneParams, Stage
 from ..common.store import Store
 from ..core import stages
 from ..core.archive import extract_archive
@@ -45,7 +45,12 @@ _STAGE_SPAN = {
 
 class SceneCancelled(Exception):
     """The worker is shutting down: raised at the scene's next progress report, so the scene stops
-    at a safe point (its scratch and selection state are cleaned up like any failure's)."""
+    at a safe point. ``resume`` (once encoding has begun) says which crop batches selection already
+    holds, so the worker that takes the scene over encodes only the rest."""
+
+    def __init__(self, message: str, resume: ResumePoint | None = None):
+        super().__init__(message)
+        self.resume = resume
 
 
 class Progress:
@@ -117,9 +122,12 @@ class ScenePipeline:
         fmt: str | None,
         params: SceneParams,
         cancel: threading.Event | None = None,
+        resume: ResumePoint | None = None,
     ) -> dict:
         """Build the scene; returns stats. Raises on failure (the caller records it), and
-        SceneCancelled soon after ``cancel`` is set."""
+        SceneCancelled soon after ``cancel`` is set. ``resume``: the scene was handed back during
+        encoding; the stages before are run again (they are deterministic) and only the crop
+        batches selection does not hold yet are encoded."""
         progress = Progress(self.store, scene_id, cancel=cancel)
         stats: dict = {}
         self.scratch_dir.mkdir(parents=True, exist_ok=True)
@@ -151,8 +159,10 @@ class ScenePipeline:
 
             t = time.perf_counter()
             progress.enter(Stage.encoding)
-            n_views = self._encode(scene_id, dataset, plan, cloud, seg, params, progress)
+            n_views, resumed = self._encode(scene_id, dataset, plan, cloud, seg, params, progress, resume)
             stats.update(n_views=n_views, seconds_encoding=round(time.perf_counter() - t, 3))
+            if resumed:
+                stats["n_views_resumed"] = resumed
 
             t = time.perf_counter()
             progress.enter(Stage.finalizing)
@@ -168,6 +178,10 @@ class ScenePipeline:
                 model=self.encoder.info().name,
             )
             return stats
+        except SceneCancelled as e:
+            if e.resume is None:  # handed back before selection held anything of it
+                self._drop_selection_state(scene_id)
+            raise
         except BaseException:
             self._drop_selection_state(scene_id)
             raise
@@ -189,45 +203,75 @@ class ScenePipeline:
         seg: Segmentation,
         params: SceneParams,
         progress: Progress,
-    ) -> int:
+        resume: ResumePoint | None,
+    ) -> tuple[int, int]:
+        """Encode the scene's views into selection; returns (views, views kept from ``resume``)."""
         info = self.encoder.info()
-        self.selection.begin_scene(
-            scene_id,
-            params.entropy_prompts or default_entropy_prompts(info.name),
-            params.label_prompts or default_label_prompts(info.name),
-            params.selection,
-        )
         # Pass 1 (depth only matters): which segments each frame sees, and the crop boxes.
         table = stages.find_views(
             dataset, plan, cloud, seg.labels, params, progress=lambda f: progress.update(0.3 * f)
         )
+        n_batches = len(stages.batch_sizes(len(table), self.config.encode_batch))
+        entropy = params.entropy_prompts or default_entropy_prompts(info.name)
+        labels = params.label_prompts or default_label_prompts(info.name)
+        skip: set[int] = set()
+        if resume is not None:
+            held = self.selection.begin_scene(scene_id, entropy, labels, params.selection, resume=True)
+            same_plan = (resume.n_views, resume.n_batches) == (len(table), n_batches)
+            if held == resume.views_done and same_plan:
+                skip = set(resume.batches_done)
+            else:  # selection lost the scene, or the views differ (another version): start over
+                log.warning(
+                    "scene %s: cannot resume (selection holds %d views, expected %d)",
+                    scene_id,
+                    held,
+                    resume.views_done,
+                )
+                self.selection.begin_scene(scene_id, entropy, labels, params.selection)
+        else:
+            self.selection.begin_scene(scene_id, entropy, labels, params.selection)
         if len(table) == 0:
-            return 0
+            return 0, 0
         # Pass 2: crops frame by frame, encoded in fixed-size batches with bounded concurrency,
         # each batch's features handed to selection as soon as they arrive.
-        done = 0
+        held_batches = set(skip)  # batches whose views selection has accepted
+        sizes = stages.batch_sizes(len(table), self.config.encode_batch)
+        kept = sum(sizes[k] for k in skip)
+        done = kept
         lock = threading.Lock()
 
-        def submit_batch(crops: np.ndarray, views: list[ViewRef]) -> None:
+        def submit_batch(index: int, crops: np.ndarray, views: list[ViewRef]) -> None:
             nonlocal done
             progress.check_cancelled()  # a batch queued before a cancel is not encoded any more
             features = self.encoder.encode_images(crops)
             self.selection.add_views(scene_id, views, features)
             with lock:
+                held_batches.add(index)
                 done += len(views)
-                progress.update(0.3 + 0.7 * done / len(table))
+            progress.update(0.3 + 0.7 * done / len(table))
 
-        with ThreadPoolExecutor(max_workers=self.config.max_in_flight) as pool:
-            pending: list[Future] = []
-            for crops, views in stages.crop_batches(
-                dataset, plan, table, info.input_size, self.config.encode_batch
-            ):
-                pending.append(pool.submit(submit_batch, crops, views))
-                if len(pending) >= 2 * self.config.max_in_flight:
-                    pending.pop(0).result()
-            for f in pending:
-                f.result()
-        return len(table)
+        try:
+            with ThreadPoolExecutor(max_workers=self.config.max_in_flight) as pool:
+                pending: list[Future] = []
+                batches = stages.crop_batches(dataset, plan, table, info.input_size, self.config.encode_batch)
+                for index, (crops, views) in enumerate(batches):
+                    if index in skip:
+                        continue
+                    pending.append(pool.submit(submit_batch, index, crops, views))
+                    if len(pending) >= 2 * self.config.max_in_flight:
+                        pending.pop(0).result()
+                for f in pending:
+                    f.result()
+        except SceneCancelled as e:
+            # Every batch in flight has finished (the pool's exit waits): held_batches is exact.
+            with lock:
+                views_done = done
+                batches_done = sorted(held_batches)
+            e.resume = ResumePoint(
+                n_views=len(table), n_batches=n_batches, batches_done=batches_done, views_done=views_done
+            )
+            raise
+        return len(table), kept
 
     def _thumbnails(
         self, dataset: RGBDDataset, plan: FramePlan, cloud: FusedCloud, selected: list[SelectedView]

@@ -17,7 +17,7 @@ from prometheus_client import Counter, Gauge, Histogram
 
 from ..common.errors import OvsgError
 from ..common.jobs import Delivery, JobQueue
-from ..common.schemas import IngestJob, SceneStatus
+from ..common.schemas import IngestJob, ResumePoint, SceneStatus
 from ..common.store import Store
 from .pipeline import SceneCancelled, ScenePipeline
 
@@ -87,7 +87,10 @@ class IngestionWorker:
             self.jobs.ack(delivery.id)
             return
         self.store.update_scene(job.scene_id, status=SceneStatus.running, error=None, progress=0.0)
-        log.info("scene %s started by %s (attempt %d)", job.scene_id, self.consumer, job.attempt + 1)
+        resuming = f", resuming at {job.resume.views_done} views" if job.resume else ""
+        log.info(
+            "scene %s started by %s (attempt %d%s)", job.scene_id, self.consumer, job.attempt + 1, resuming
+        )
         beat = threading.Event()
         heart = threading.Thread(target=self._heartbeat, args=(delivery.id, beat), daemon=True)
         heart.start()
@@ -96,10 +99,15 @@ class IngestionWorker:
         handed_back = False
         try:
             stats = self.pipeline.run(
-                job.scene_id, Path(job.upload_path), record.format, record.params, cancel=self._cancel
+                job.scene_id,
+                Path(job.upload_path),
+                record.format,
+                record.params,
+                cancel=self._cancel,
+                resume=job.resume,
             )
-        except SceneCancelled:
-            self._hand_back(delivery)
+        except SceneCancelled as e:
+            self._hand_back(delivery, e.resume)
             handed_back = True
         except OvsgError as e:
             if e.transient:  # another service is down or busy: try the scene again later
@@ -133,13 +141,17 @@ class IngestionWorker:
             except Exception:
                 log.warning("heartbeat for job %s failed", delivery_id, exc_info=True)
 
-    def _hand_back(self, delivery: Delivery) -> None:
+    def _hand_back(self, delivery: Delivery, resume: ResumePoint | None) -> None:
+        """Put the job back for another worker, with where encoding stopped (if it had begun)."""
         job = delivery.job
         self.store.delete_artifacts(job.scene_id)
         if self.store.get_scene(job.scene_id) is not None:
             self.store.update_scene(job.scene_id, status=SceneStatus.queued, stage=None, progress=0.0)
-        new_id = self.jobs.release(delivery)
-        log.info("scene %s handed back (worker %s stopping): job %s", job.scene_id, self.consumer, new_id)
+        new_id = self.jobs.release(delivery, job.model_copy(update={"resume": resume}))
+        held = f"{resume.views_done} of {resume.n_views} views encoded" if resume else "before encoding"
+        log.info(
+            "scene %s handed back (worker %s stopping, %s): job %s", job.scene_id, self.consumer, held, new_id
+        )
         SCENES.labels("handed_back").inc()
 
     def _fail(self, job: IngestJob, message: str) -> None:
@@ -164,7 +176,8 @@ class IngestionWorker:
             progress=0.0,
             error=f"retrying: {err.message}",
         )
-        self.jobs.submit(job.model_copy(update={"attempt": job.attempt + 1}))
+        # From the start: the failure dropped the scene's selection state.
+        self.jobs.submit(job.model_copy(update={"attempt": job.attempt + 1, "resume": None}))
         SCENES.labels("retried").inc()
 
     @staticmethod

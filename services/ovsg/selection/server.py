@@ -32,10 +32,14 @@ class SelectionServicer(selection_pb2_grpc.SelectionServicer):
 
     @map_errors
     def BeginScene(self, request: selection_pb2.BeginSceneRequest, context: grpc.ServicerContext):
-        self.service.begin_scene(
-            request.scene_id, list(request.entropy_prompts), list(request.label_prompts), request.strategy
+        views = self.service.begin_scene(
+            request.scene_id,
+            list(request.entropy_prompts),
+            list(request.label_prompts),
+            request.strategy,
+            resume=request.resume,
         )
-        return selection_pb2.BeginSceneReply()
+        return selection_pb2.BeginSceneReply(views=views)
 
     @map_errors
     def AddViews(self, request: selection_pb2.AddViewsRequest, context: grpc.ServicerContext):

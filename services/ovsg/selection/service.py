@@ -46,6 +46,7 @@ class _Scene:
     lock: threading.Lock = field(default_factory=threading.Lock)
     closed: bool = False  # finalized, dropped or restarted: later calls are refused
     last_call: float = field(default_factory=time.monotonic)
+    views: int = 0  # views accepted so far
 
 
 class SelectionService:
@@ -78,9 +79,19 @@ class SelectionService:
         entropy_prompts: Sequence[str],
         label_prompts: Sequence[str],
         strategy: str = DEFAULT_STRATEGY,
-    ) -> None:
-        """Start or restart a scene. Empty prompt lists mean the model's defaults."""
+        resume: bool = False,
+    ) -> int:
+        """Start or restart a scene (empty prompt lists mean the model's defaults) and return 0.
+        With ``resume``, a scene already begun and still open keeps its state: returns its views."""
         keys.check_scene_id(scene_id)
+        if resume:
+            with self._lock:
+                current = self._scenes.get(scene_id)
+            if current is not None:
+                with current.lock:
+                    if not current.closed:
+                        current.last_call = time.monotonic()
+                        return current.views
         accumulator = SceneAccumulator(strategy)
         info = self.encoder.info()
         model = self.model_name or info.name
@@ -108,6 +119,7 @@ class SelectionService:
         if old is not None:
             with old.lock:
                 old.closed = True
+        return 0
 
     def add_views(self, scene_id: str, views: Sequence[ViewRef], features: np.ndarray) -> int:
         scene = self._scene(scene_id)
@@ -125,6 +137,7 @@ class SelectionService:
         with scene.lock:
             _check_open(scene, scene_id)
             scene.accumulator.add(batch)
+            scene.views += len(views)
             scene.last_call = time.monotonic()
         return len(views)
 

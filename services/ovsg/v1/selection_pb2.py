@@ -25,7 +25,7 @@ _sym_db = _symbol_database.Default()
 from ovsg.v1 import common_pb2 as ovsg_dot_v1_dot_common__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x17ovsg/v1/selection.proto\x12\x07ovsg.v1\x1a\x14ovsg/v1/common.proto\"g\n\x11\x42\x65ginSceneRequest\x12\x10\n\x08scene_id\x18\x01 \x01(\t\x12\x17\n\x0f\x65ntropy_prompts\x18\x02 \x03(\t\x12\x15\n\rlabel_prompts\x18\x03 \x03(\t\x12\x10\n\x08strategy\x18\x04 \x01(\t\"\x11\n\x0f\x42\x65ginSceneReply\"Q\n\x07ViewRef\x12\x11\n\tobject_id\x18\x01 \x01(\r\x12\r\n\x05\x66rame\x18\x02 \x01(\r\x12\x0c\n\x04\x62\x62ox\x18\x03 \x03(\x02\x12\x16\n\x0evisible_pixels\x18\x04 \x01(\r\"g\n\x0f\x41\x64\x64ViewsRequest\x12\x10\n\x08scene_id\x18\x01 \x01(\t\x12\x1f\n\x05views\x18\x02 \x03(\x0b\x32\x10.ovsg.v1.ViewRef\x12!\n\x08\x66\x65\x61tures\x18\x03 \x01(\x0b\x32\x0f.ovsg.v1.Matrix\"!\n\rAddViewsReply\x12\x10\n\x08\x61\x63\x63\x65pted\x18\x01 \x01(\r\"k\n\x0eObjectGeometry\x12\x11\n\tobject_id\x18\x01 \x01(\r\x12\x10\n\x08n_points\x18\x02 \x01(\r\x12\x10\n\x08\x63\x65ntroid\x18\x03 \x03(\x02\x12\x10\n\x08\x61\x61\x62\x62_min\x18\x04 \x03(\x02\x12\x10\n\x08\x61\x61\x62\x62_max\x18\x05 \x03(\x02\"R\n\x14\x46inalizeSceneRequest\x12\x10\n\x08scene_id\x18\x01 \x01(\t\x12(\n\x07objects\x18\x02 \x03(\x0b\x32\x17.ovsg.v1.ObjectGeometry\"\xf7\x01\n\x0cSelectedView\x12\x11\n\tobject_id\x18\x01 \x01(\r\x12\x1e\n\x04view\x18\x02 \x01(\x0b\x32\x10.ovsg.v1.ViewRef\x12\x14\n\x07\x65ntropy\x18\x03 \x01(\x02H\x00\x88\x01\x01\x12\r\n\x05label\x18\x04 \x01(\t\x12\x13\n\x0blabel_score\x18\x05 \x01(\x02\x12\x0f\n\x07n_views\x18\x06 \x01(\r\x12/\n\x05\x65xtra\x18\x07 \x03(\x0b\x32 .ovsg.v1.SelectedView.ExtraEntry\x1a,\n\nExtraEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x02:\x02\x38\x01\x42\n\n\x08_entropy\"=\n\x12\x46inalizeSceneReply\x12\'\n\x08selected\x18\x01 \x03(\x0b\x32\x15.ovsg.v1.SelectedView\"$\n\x10\x44ropSceneRequest\x12\x10\n\x08scene_id\x18\x01 \x01(\t\"!\n\x0e\x44ropSceneReply\x12\x0f\n\x07\x65xisted\x18\x01 \x01(\x08\x32\x9b\x02\n\tSelection\x12\x42\n\nBeginScene\x12\x1a.ovsg.v1.BeginSceneRequest\x1a\x18.ovsg.v1.BeginSceneReply\x12<\n\x08\x41\x64\x64Views\x12\x18.ovsg.v1.AddViewsRequest\x1a\x16.ovsg.v1.AddViewsReply\x12K\n\rFinalizeScene\x12\x1d.ovsg.v1.FinalizeSceneRequest\x1a\x1b.ovsg.v1.FinalizeSceneReply\x12?\n\tDropScene\x12\x19.ovsg.v1.DropSceneRequest\x1a\x17.ovsg.v1.DropSceneReplyb\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x17ovsg/v1/selection.proto\x12\x07ovsg.v1\x1a\x14ovsg/v1/common.proto\"w\n\x11\x42\x65ginSceneRequest\x12\x10\n\x08scene_id\x18\x01 \x01(\t\x12\x17\n\x0f\x65ntropy_prompts\x18\x02 \x03(\t\x12\x15\n\rlabel_prompts\x18\x03 \x03(\t\x12\x10\n\x08strategy\x18\x04 \x01(\t\x12\x0e\n\x06resume\x18\x05 \x01(\x08\" \n\x0f\x42\x65ginSceneReply\x12\r\n\x05views\x18\x01 \x01(\r\"Q\n\x07ViewRef\x12\x11\n\tobject_id\x18\x01 \x01(\r\x12\r\n\x05\x66rame\x18\x02 \x01(\r\x12\x0c\n\x04\x62\x62ox\x18\x03 \x03(\x02\x12\x16\n\x0evisible_pixels\x18\x04 \x01(\r\"g\n\x0f\x41\x64\x64ViewsRequest\x12\x10\n\x08scene_id\x18\x01 \x01(\t\x12\x1f\n\x05views\x18\x02 \x03(\x0b\x32\x10.ovsg.v1.ViewRef\x12!\n\x08\x66\x65\x61tures\x18\x03 \x01(\x0b\x32\x0f.ovsg.v1.Matrix\"!\n\rAddViewsReply\x12\x10\n\x08\x61\x63\x63\x65pted\x18\x01 \x01(\r\"k\n\x0eObjectGeometry\x12\x11\n\tobject_id\x18\x01 \x01(\r\x12\x10\n\x08n_points\x18\x02 \x01(\r\x12\x10\n\x08\x63\x65ntroid\x18\x03 \x03(\x02\x12\x10\n\x08\x61\x61\x62\x62_min\x18\x04 \x03(\x02\x12\x10\n\x08\x61\x61\x62\x62_max\x18\x05 \x03(\x02\"R\n\x14\x46inalizeSceneRequest\x12\x10\n\x08scene_id\x18\x01 \x01(\t\x12(\n\x07objects\x18\x02 \x03(\x0b\x32\x17.ovsg.v1.ObjectGeometry\"\xf7\x01\n\x0cSelectedView\x12\x11\n\tobject_id\x18\x01 \x01(\r\x12\x1e\n\x04view\x18\x02 \x01(\x0b\x32\x10.ovsg.v1.ViewRef\x12\x14\n\x07\x65ntropy\x18\x03 \x01(\x02H\x00\x88\x01\x01\x12\r\n\x05label\x18\x04 \x01(\t\x12\x13\n\x0blabel_score\x18\x05 \x01(\x02\x12\x0f\n\x07n_views\x18\x06 \x01(\r\x12/\n\x05\x65xtra\x18\x07 \x03(\x0b\x32 .ovsg.v1.SelectedView.ExtraEntry\x1a,\n\nExtraEntry\x12\x0b\n\x03key\x18\x01 \x01(\t\x12\r\n\x05value\x18\x02 \x01(\x02:\x02\x38\x01\x42\n\n\x08_entropy\"=\n\x12\x46inalizeSceneReply\x12\'\n\x08selected\x18\x01 \x03(\x0b\x32\x15.ovsg.v1.SelectedView\"$\n\x10\x44ropSceneRequest\x12\x10\n\x08scene_id\x18\x01 \x01(\t\"!\n\x0e\x44ropSceneReply\x12\x0f\n\x07\x65xisted\x18\x01 \x01(\x08\x32\x9b\x02\n\tSelection\x12\x42\n\nBeginScene\x12\x1a.ovsg.v1.BeginSceneRequest\x1a\x18.ovsg.v1.BeginSceneReply\x12<\n\x08\x41\x64\x64Views\x12\x18.ovsg.v1.AddViewsRequest\x1a\x16.ovsg.v1.AddViewsReply\x12K\n\rFinalizeScene\x12\x1d.ovsg.v1.FinalizeSceneRequest\x1a\x1b.ovsg.v1.FinalizeSceneReply\x12?\n\tDropScene\x12\x19.ovsg.v1.DropSceneRequest\x1a\x17.ovsg.v1.DropSceneReplyb\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -35,29 +35,29 @@ if not _descriptor._USE_C_DESCRIPTORS:
   _globals['_SELECTEDVIEW_EXTRAENTRY']._loaded_options = None
   _globals['_SELECTEDVIEW_EXTRAENTRY']._serialized_options = b'8\001'
   _globals['_BEGINSCENEREQUEST']._serialized_start=58
-  _globals['_BEGINSCENEREQUEST']._serialized_end=161
-  _globals['_BEGINSCENEREPLY']._serialized_start=163
-  _globals['_BEGINSCENEREPLY']._serialized_end=180
-  _globals['_VIEWREF']._serialized_start=182
-  _globals['_VIEWREF']._serialized_end=263
-  _globals['_ADDVIEWSREQUEST']._serialized_start=265
-  _globals['_ADDVIEWSREQUEST']._serialized_end=368
-  _globals['_ADDVIEWSREPLY']._serialized_start=370
-  _globals['_ADDVIEWSREPLY']._serialized_end=403
-  _globals['_OBJECTGEOMETRY']._serialized_start=405
-  _globals['_OBJECTGEOMETRY']._serialized_end=512
-  _globals['_FINALIZESCENEREQUEST']._serialized_start=514
-  _globals['_FINALIZESCENEREQUEST']._serialized_end=596
-  _globals['_SELECTEDVIEW']._serialized_start=599
-  _globals['_SELECTEDVIEW']._serialized_end=846
-  _globals['_SELECTEDVIEW_EXTRAENTRY']._serialized_start=790
-  _globals['_SELECTEDVIEW_EXTRAENTRY']._serialized_end=834
-  _globals['_FINALIZESCENEREPLY']._serialized_start=848
-  _globals['_FINALIZESCENEREPLY']._serialized_end=909
-  _globals['_DROPSCENEREQUEST']._serialized_start=911
-  _globals['_DROPSCENEREQUEST']._serialized_end=947
-  _globals['_DROPSCENEREPLY']._serialized_start=949
-  _globals['_DROPSCENEREPLY']._serialized_end=982
-  _globals['_SELECTION']._serialized_start=985
-  _globals['_SELECTION']._serialized_end=1268
+  _globals['_BEGINSCENEREQUEST']._serialized_end=177
+  _globals['_BEGINSCENEREPLY']._serialized_start=179
+  _globals['_BEGINSCENEREPLY']._serialized_end=211
+  _globals['_VIEWREF']._serialized_start=213
+  _globals['_VIEWREF']._serialized_end=294
+  _globals['_ADDVIEWSREQUEST']._serialized_start=296
+  _globals['_ADDVIEWSREQUEST']._serialized_end=399
+  _globals['_ADDVIEWSREPLY']._serialized_start=401
+  _globals['_ADDVIEWSREPLY']._serialized_end=434
+  _globals['_OBJECTGEOMETRY']._serialized_start=436
+  _globals['_OBJECTGEOMETRY']._serialized_end=543
+  _globals['_FINALIZESCENEREQUEST']._serialized_start=545
+  _globals['_FINALIZESCENEREQUEST']._serialized_end=627
+  _globals['_SELECTEDVIEW']._serialized_start=630
+  _globals['_SELECTEDVIEW']._serialized_end=877
+  _globals['_SELECTEDVIEW_EXTRAENTRY']._serialized_start=821
+  _globals['_SELECTEDVIEW_EXTRAENTRY']._serialized_end=865
+  _globals['_FINALIZESCENEREPLY']._serialized_start=879
+  _globals['_FINALIZESCENEREPLY']._serialized_end=940
+  _globals['_DROPSCENEREQUEST']._serialized_start=942
+  _globals['_DROPSCENEREQUEST']._serialized_end=978
+  _globals['_DROPSCENEREPLY']._serialized_start=980
+  _globals['_DROPSCENEREPLY']._serialized_end=1013
+  _globals['_SELECTION']._serialized_start=1016
+  _globals['_SELECTION']._serialized_end=1299
 # @@protoc_insertion_point(module_scope)

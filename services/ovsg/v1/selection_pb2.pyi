@@ -8,20 +8,24 @@ from typing import ClassVar as _ClassVar, Optional as _Optional, Union as _Union
 DESCRIPTOR: _descriptor.FileDescriptor
 
 class BeginSceneRequest(_message.Message):
-    __slots__ = ("scene_id", "entropy_prompts", "label_prompts", "strategy")
+    __slots__ = ("scene_id", "entropy_prompts", "label_prompts", "strategy", "resume")
     SCENE_ID_FIELD_NUMBER: _ClassVar[int]
     ENTROPY_PROMPTS_FIELD_NUMBER: _ClassVar[int]
     LABEL_PROMPTS_FIELD_NUMBER: _ClassVar[int]
     STRATEGY_FIELD_NUMBER: _ClassVar[int]
+    RESUME_FIELD_NUMBER: _ClassVar[int]
     scene_id: str
     entropy_prompts: _containers.RepeatedScalarFieldContainer[str]
     label_prompts: _containers.RepeatedScalarFieldContainer[str]
     strategy: str
-    def __init__(self, scene_id: _Optional[str] = ..., entropy_prompts: _Optional[_Iterable[str]] = ..., label_prompts: _Optional[_Iterable[str]] = ..., strategy: _Optional[str] = ...) -> None: ...
+    resume: bool
+    def __init__(self, scene_id: _Optional[str] = ..., entropy_prompts: _Optional[_Iterable[str]] = ..., label_prompts: _Optional[_Iterable[str]] = ..., strategy: _Optional[str] = ..., resume: _Optional[bool] = ...) -> None: ...
 
 class BeginSceneReply(_message.Message):
-    __slots__ = ()
-    def __init__(self) -> None: ...
+    __slots__ = ("views",)
+    VIEWS_FIELD_NUMBER: _ClassVar[int]
+    views: int
+    def __init__(self, views: _Optional[int] = ...) -> None: ...
 
 class ViewRef(_message.Message):
     __slots__ = ("object_id", "frame", "bbox", "visible_pixels")

@@ -62,7 +62,8 @@ class SelectionServicer:
     """
 
     def BeginScene(self, request, context):
-        """Start (or restart) a scene: forget any earlier state, fix the prompt lists.
+        """Start (or restart) a scene: forget any earlier state, fix the prompt lists. With resume, keep
+        the state of a scene already begun (a worker took over a handed-back scene).
         """
         context.set_code(grpc.StatusCode.UNIMPLEMENTED)
         context.set_details('Method not implemented!')
