@@ -16,7 +16,9 @@ from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
+from .common import keys
 from .common.encoder_client import EncoderClient
+from .common.frames import FrameLog, LocalFrameLog, RedisFrameLog
 from .common.grpc_util import GrpcServer, ServerOptions, grpc_address
 from .common.interfaces import EncoderAPI, SelectionAPI
 from .common.jobs import JobQueue, LocalJobQueue, RedisJobQueue
@@ -30,6 +32,7 @@ if TYPE_CHECKING:
     from fastapi import FastAPI
 
     from .encoder.service import EncoderService
+    from .ingestion.live import LiveWorker
     from .ingestion.pipeline import ScenePipeline
     from .ingestion.worker import IngestionWorker
     from .query.app import Lifespan
@@ -50,6 +53,19 @@ def local_store(settings: Settings) -> LocalStore:
 
 def redis_jobs(settings: Settings) -> RedisJobQueue:
     return RedisJobQueue(settings.redis_url, reclaim_idle_ms=int(settings.job_reclaim_s * 1000))
+
+
+def redis_live_jobs(settings: Settings) -> RedisJobQueue:
+    return RedisJobQueue(
+        settings.redis_url,
+        reclaim_idle_ms=int(settings.job_reclaim_s * 1000),
+        stream=keys.LIVE_JOBS_STREAM,
+        group=keys.LIVE_JOBS_GROUP,
+    )
+
+
+def redis_frames(settings: Settings) -> RedisFrameLog:
+    return RedisFrameLog(settings.redis_url)
 
 
 def encoder_service(settings: Settings) -> EncoderService:
@@ -128,6 +144,42 @@ def worker(
     )
 
 
+def live_workers(
+    settings: Settings,
+    store: Store,
+    jobs: JobQueue,
+    frames: FrameLog,
+    encoder: EncoderAPI,
+    scene_pipeline: ScenePipeline,
+) -> list[LiveWorker]:
+    """``live_sessions`` workers on the live job bus (each maps one live scene at a time)."""
+    from .ingestion.live import LiveConfig, LiveWorker
+
+    config = LiveConfig(
+        update_s=settings.live_update_s,
+        idle_s=settings.live_idle_s,
+        idle_action=settings.live_idle_action,
+        views_frames=settings.live_view_frames,
+        encode_batch=settings.encode_batch,
+        prompt_template=settings.prompt_template,
+    )
+    base = settings.consumer or f"ingestion-{os.uname().nodename}-{os.getpid()}"
+    return [
+        LiveWorker(
+            store,
+            jobs,
+            frames,
+            encoder,
+            scene_pipeline,
+            config,
+            scratch_dir=settings.data_dir / "scratch",
+            consumer=f"{base}-live{i}",
+            heartbeat_s=settings.job_heartbeat_s,
+        )
+        for i in range(settings.live_sessions)
+    ]
+
+
 def searcher(settings: Settings, store: Store, encoder: EncoderAPI) -> Searcher:
     from .query.search import build_searcher
 
@@ -143,10 +195,21 @@ def query_app(
     encoder: EncoderAPI,
     shared_searcher: Searcher,
     lifespan: Lifespan | None = None,
+    frames: FrameLog | None = None,
+    live_jobs: JobQueue | None = None,
 ) -> FastAPI:
     from .query.app import create_app
 
-    return create_app(store, jobs, encoder, settings, searcher=shared_searcher, lifespan=lifespan)
+    return create_app(
+        store,
+        jobs,
+        encoder,
+        settings,
+        searcher=shared_searcher,
+        lifespan=lifespan,
+        frames=frames,
+        live_jobs=live_jobs,
+    )
 
 
 # --- processes -----------------------------------------------------------------------------------------
@@ -207,18 +270,30 @@ def build_selection(settings: Settings) -> SelectionProcess:
 class IngestionProcess(Process):
     store: RedisStore | None = None
     worker: IngestionWorker | None = None
+    live_workers: list[LiveWorker] = field(default_factory=list)
 
 
 def build_ingestion(settings: Settings) -> IngestionProcess:
-    """``ovsg ingestion``: a worker (not started) on the Redis job stream, with remote encoder and
-    selection."""
+    """``ovsg ingestion``: a worker (not started) on the Redis job stream and live workers on the
+    live one, with remote encoder and selection."""
     proc = IngestionProcess()
     proc.store = redis_store(settings)
     jobs = redis_jobs(settings)
+    live_jobs = redis_live_jobs(settings)
+    frames = redis_frames(settings)
     encoder = encoder_client(settings)
     selection = selection_client(settings)
-    proc.closers += [proc.store.close, jobs.close, encoder.close, selection.close]
-    proc.worker = worker(settings, proc.store, jobs, pipeline(settings, proc.store, encoder, selection))
+    proc.closers += [
+        proc.store.close,
+        jobs.close,
+        live_jobs.close,
+        frames.close,
+        encoder.close,
+        selection.close,
+    ]
+    scene_pipeline = pipeline(settings, proc.store, encoder, selection)
+    proc.worker = worker(settings, proc.store, jobs, scene_pipeline)
+    proc.live_workers = live_workers(settings, proc.store, live_jobs, frames, encoder, scene_pipeline)
     return proc
 
 
@@ -238,8 +313,10 @@ def build_query(settings: Settings) -> QueryProcess:
     proc = QueryProcess()
     store = redis_store(settings)
     jobs = redis_jobs(settings)
+    live_jobs = redis_live_jobs(settings)
+    frames = redis_frames(settings)
     encoder = encoder_client(settings)
-    proc.closers += [store.close, jobs.close, encoder.close]
+    proc.closers += [store.close, jobs.close, live_jobs.close, frames.close, encoder.close]
     shared = searcher(settings, store, encoder)
     grpc_server = create_server(
         shared, grpc_address(settings.host, settings.grpc_port), server_options(settings)
@@ -256,7 +333,7 @@ def build_query(settings: Settings) -> QueryProcess:
             grpc_server.stop()  # drains for drain_grace_s
             proc.close()
 
-    proc.app = query_app(settings, store, jobs, encoder, shared, lifespan)
+    proc.app = query_app(settings, store, jobs, encoder, shared, lifespan, frames, live_jobs)
     return proc
 
 
@@ -285,6 +362,8 @@ class EmbeddedSystem(Process):
     encoder: EncoderService | None = None
     selection: SelectionService | None = None
     worker: IngestionWorker | None = None
+    frames: LocalFrameLog | None = None
+    live_workers: list[LiveWorker] = field(default_factory=list)
 
 
 def build_embedded(settings: Settings) -> EmbeddedSystem:
@@ -300,8 +379,18 @@ def build_embedded(settings: Settings) -> EmbeddedSystem:
     _requeue_unfinished(settings, system.store, system.jobs)
     system.worker.start()
     system.closers.append(system.worker.stop)
+    system.frames = LocalFrameLog()
+    live_jobs = LocalJobQueue()
+    system.live_workers = live_workers(
+        settings, system.store, live_jobs, system.frames, system.encoder, scene_pipeline
+    )
+    for live_worker in system.live_workers:
+        live_worker.start()
+        system.closers.append(live_worker.stop)
     shared = searcher(settings, system.store, system.encoder)
-    system.app = query_app(settings, system.store, system.jobs, system.encoder, shared)
+    system.app = query_app(
+        settings, system.store, system.jobs, system.encoder, shared, frames=system.frames, live_jobs=live_jobs
+    )
     return system
 
 
@@ -309,6 +398,13 @@ def _requeue_unfinished(settings: Settings, store: Store, jobs: JobQueue) -> Non
     """The in-memory queue dies with the process: scenes left queued/running by a previous run are
     queued again if their upload is still there, else marked failed."""
     for rec in store.list_scenes():
+        if rec.status is SceneStatus.live or rec.format == "live" and rec.status is SceneStatus.running:
+            # Its frames were held in memory only (ovsg serve's frame log).
+            store.delete_artifacts(rec.id)
+            store.update_scene(
+                rec.id, status=SceneStatus.failed, error="server restarted while the scene was live"
+            )
+            continue
         if rec.status not in (SceneStatus.queued, SceneStatus.running):
             continue
         path = upload_path(settings.data_dir, rec.id)

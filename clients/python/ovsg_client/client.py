@@ -13,10 +13,11 @@ from typing import Any
 import httpx
 
 from .errors import OvsgClientError
+from .live import LiveScene
 from .packing import upload_file
 
 DEFAULT_BASE_URL = "http://127.0.0.1:8000"
-FINAL_STATUSES = ("ready", "failed")
+FINAL_STATUSES = ("ready", "failed")  # "live" is not final: a live scene waits for its finish
 
 
 class OvsgClient:
@@ -57,6 +58,23 @@ class OvsgClient:
         with upload_file(path_or_dir) as path, path.open("rb") as fh:
             # httpx streams the open file in chunks; the archive is never held in memory.
             return self._json("POST", "/v1/scenes", data=data, files={"file": (path.name, fh)})
+
+    def live_scene(
+        self,
+        intrinsics: dict[str, float],
+        depth_scale: float = 1000.0,
+        name: str | None = None,
+        params: dict[str, Any] | None = None,
+    ) -> LiveScene:
+        """Open a live scene (``intrinsics``: w, h, fx, fy, cx, cy of colour and depth, which must be
+        registered; ``depth_scale``: depth PNG units per metre). Send frames with
+        :meth:`LiveScene.send_frames`, end with :meth:`LiveScene.finish`."""
+        body: dict[str, Any] = {"intrinsics": intrinsics, "depth_scale": depth_scale}
+        if name is not None:
+            body["name"] = name
+        if params is not None:
+            body["params"] = params
+        return LiveScene(self, self._json("POST", "/v1/scenes/live", json=body)["id"])
 
     def get_scene(self, scene_id: str) -> dict[str, Any]:
         return self._json("GET", f"/v1/scenes/{scene_id}")

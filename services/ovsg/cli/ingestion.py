@@ -26,6 +26,11 @@ SETTINGS = [
     "job_heartbeat_s",
     "job_reclaim_s",
     "job_max_attempts",
+    "live_update_s",
+    "live_idle_s",
+    "live_idle_action",
+    "live_view_frames",
+    "live_sessions",
     "drain_grace_s",
     "max_upload_mb",
     "grpc_timeout_s",
@@ -58,8 +63,12 @@ def run(args: argparse.Namespace) -> int:
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
     worker.start()
+    for live_worker in proc.live_workers:
+        live_worker.start()
     log.info("ingestion worker %s started (redis %s)", worker.consumer, settings.redis_url)
     stop.wait()
+    for live_worker in proc.live_workers:  # a live scene goes back on its bus, its frames stay logged
+        live_worker.stop(timeout=settings.drain_grace_s)
     worker.stop(timeout=settings.drain_grace_s)  # its scene goes back on the bus for another worker
     if worker.alive:  # still inside a call that would not end: leave the job to a reclaim
         log.warning("worker %s did not stop in time; its job will be reclaimed", worker.consumer)

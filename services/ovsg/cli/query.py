@@ -22,6 +22,7 @@ SETTINGS = [
     "data_dir",
     "api_keys",
     "max_upload_mb",
+    "live_max_request_mb",
     "scene_cache_size",
     "text_cache_size",
     "workers",

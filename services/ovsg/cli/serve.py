@@ -22,6 +22,12 @@ SETTINGS = [
     "api_keys",
     "access_log",
     "max_upload_mb",
+    "live_update_s",
+    "live_idle_s",
+    "live_idle_action",
+    "live_view_frames",
+    "live_sessions",
+    "live_max_request_mb",
     "log_level",
 ]
 

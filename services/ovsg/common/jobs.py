@@ -68,9 +68,18 @@ class LocalJobQueue(JobQueue):
 
 
 class RedisJobQueue(JobQueue):
-    def __init__(self, url: str, reclaim_idle_ms: int = 15 * 60 * 1000):
+    def __init__(
+        self,
+        url: str,
+        reclaim_idle_ms: int = 15 * 60 * 1000,
+        stream: str = keys.JOBS_STREAM,
+        group: str = keys.JOBS_GROUP,
+    ):
+        """``stream`` and ``group``: the upload jobs by default; live scenes have a bus of their own
+        (``keys.LIVE_JOBS_STREAM``) so that a long live scene never holds an upload up."""
         # Any: redis-py types every reply as bytes | str | Awaitable; this client returns bytes.
         self.r: Any = redis.Redis.from_url(url)
+        self.stream, self.group = stream, group
         self.reclaim_idle_ms = reclaim_idle_ms
         self._group_ready = False
 
@@ -78,7 +87,7 @@ class RedisJobQueue(JobQueue):
         if self._group_ready:
             return
         try:
-            self.r.xgroup_create(keys.JOBS_STREAM, keys.JOBS_GROUP, id="0", mkstream=True)
+            self.r.xgroup_create(self.stream, self.group, id="0", mkstream=True)
         except redis.ResponseError as e:
             if "BUSYGROUP" not in str(e):
                 raise
@@ -86,19 +95,17 @@ class RedisJobQueue(JobQueue):
 
     def submit(self, job: IngestJob) -> str:
         self._ensure_group()
-        return self.r.xadd(keys.JOBS_STREAM, {"job": job.model_dump_json()}).decode()
+        return self.r.xadd(self.stream, {"job": job.model_dump_json()}).decode()
 
     def claim(self, consumer: str, block_ms: int = 1000) -> Delivery | None:
         self._ensure_group()
         # First take over jobs that another worker claimed and never acknowledged (it died).
         _, stale, _ = self.r.xautoclaim(
-            keys.JOBS_STREAM, keys.JOBS_GROUP, consumer, min_idle_time=self.reclaim_idle_ms, count=1
+            self.stream, self.group, consumer, min_idle_time=self.reclaim_idle_ms, count=1
         )
         entries = stale
         if not entries:
-            resp = self.r.xreadgroup(
-                keys.JOBS_GROUP, consumer, {keys.JOBS_STREAM: ">"}, count=1, block=block_ms
-            )
+            resp = self.r.xreadgroup(self.group, consumer, {self.stream: ">"}, count=1, block=block_ms)
             entries = resp[0][1] if resp else []
         if not entries:
             return None
@@ -109,8 +116,8 @@ class RedisJobQueue(JobQueue):
     def touch(self, delivery_id: str, consumer: str) -> None:
         # XCLAIM by the owner with min idle 0 resets the entry's idle time.
         self.r.xclaim(
-            keys.JOBS_STREAM,
-            keys.JOBS_GROUP,
+            self.stream,
+            self.group,
             consumer,
             min_idle_time=0,
             message_ids=[delivery_id],
@@ -119,17 +126,17 @@ class RedisJobQueue(JobQueue):
 
     def ack(self, delivery_id: str) -> None:
         pipe = self.r.pipeline(transaction=True)
-        pipe.xack(keys.JOBS_STREAM, keys.JOBS_GROUP, delivery_id)
-        pipe.xdel(keys.JOBS_STREAM, delivery_id)
+        pipe.xack(self.stream, self.group, delivery_id)
+        pipe.xdel(self.stream, delivery_id)
         pipe.execute()
 
     def release(self, delivery: Delivery, job: IngestJob | None = None) -> str:
         # One transaction: the job is never both pending and queued, nor lost in between.
         self._ensure_group()
         pipe = self.r.pipeline(transaction=True)
-        pipe.xadd(keys.JOBS_STREAM, {"job": (job or delivery.job).model_dump_json()})
-        pipe.xack(keys.JOBS_STREAM, keys.JOBS_GROUP, delivery.id)
-        pipe.xdel(keys.JOBS_STREAM, delivery.id)
+        pipe.xadd(self.stream, {"job": (job or delivery.job).model_dump_json()})
+        pipe.xack(self.stream, self.group, delivery.id)
+        pipe.xdel(self.stream, delivery.id)
         new_id, _, _ = pipe.execute()
         return new_id.decode()
 

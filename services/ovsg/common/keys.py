@@ -58,3 +58,18 @@ def scene_artifact_index(scene_id: str) -> str:
 def text_embedding_cache(model: str) -> str:
     """Hash text -> float32 bytes, one per model (the model name is the hash tag)."""
     return f"{PREFIX}:textcache:{{{model}}}"
+
+
+# --- live scenes (ovsg.common.frames) ----------------------------------------------------------------
+LIVE_JOBS_STREAM = f"{PREFIX}:live-jobs"  # one job per live scene, held by the worker mapping it
+LIVE_JOBS_GROUP = "live"
+
+
+def live_meta(scene_id: str) -> str:
+    """Hash: ``setup`` (camera JSON), ``received`` (frames accepted), ``finished`` ("1" once asked)."""
+    return f"{PREFIX}:scene:{{{check_scene_id(scene_id)}}}:live"
+
+
+def live_frames(scene_id: str) -> str:
+    """Stream of the scene's frames in arrival order, then one end marker."""
+    return f"{PREFIX}:scene:{{{check_scene_id(scene_id)}}}:frames"

@@ -16,6 +16,7 @@ class SceneStatus(str, enum.Enum):
     running = "running"
     ready = "ready"
     failed = "failed"
+    live = "live"  # frames are streaming in; queries answer over the map built so far
 
 
 class Stage(str, enum.Enum):
@@ -64,6 +65,19 @@ class SceneParams(BaseModel):
             if len(v) > MAX_LABELS or any(len(p) > MAX_TEXT_CHARS for p in v):
                 raise ValueError(f"at most {MAX_LABELS} prompts of at most {MAX_TEXT_CHARS} characters")
         return v
+
+
+class LiveCamera(BaseModel):
+    """The camera of a live scene: one pinhole for colour and depth (registered, same size)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    w: int = Field(ge=8, le=8192, description="Image width in pixels (colour and depth).")
+    h: int = Field(ge=8, le=8192, description="Image height in pixels.")
+    fx: float = Field(gt=0)
+    fy: float = Field(gt=0)
+    cx: float
+    cy: float
 
 
 class SceneRecord(BaseModel):

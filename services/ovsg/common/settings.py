@@ -115,6 +115,25 @@ class Settings(BaseSettings):
     )
     job_max_attempts: int = Field(3, ge=1, description="A scene fails after this many transient failures.")
 
+    # --- live scenes (docs/live.md) -------------------------------------------------------------------
+    live_update_s: float = Field(
+        0.5, gt=0, description="A live scene's map is republished at most this often while frames come."
+    )
+    live_idle_s: float = Field(
+        300.0, gt=0, description="A live scene that receives no frame for this long ends (live_idle_action)."
+    )
+    live_idle_action: Literal["finish", "fail"] = Field(
+        "finish",
+        description="What the idle timeout does: finish the scene (fail if it has no frame) or fail it.",
+    )
+    live_view_frames: int = Field(
+        4, ge=1, description="Newest frames whose views one live map update encodes (bounds its work)."
+    )
+    live_sessions: int = Field(
+        1, ge=1, description="Live scenes one ingestion process (or `ovsg serve`) maps at the same time."
+    )
+    live_max_request_mb: int = Field(64, ge=1, description="Largest POST .../frames body.")
+
     # --- selection ----------------------------------------------------------------------------------
     prompt_template: str = Field(
         "{}", description="Text sent to the encoder for a label, e.g. 'a photo of a {}'."

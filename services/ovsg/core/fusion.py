@@ -120,8 +120,25 @@ class VoxelAccumulator:
 
     def finish(self, frame_ids: list[int]) -> FusedCloud:
         self._merge()
-        n = np.maximum(self.counts, 1)[:, None]
-        mean = self.sums / n
+        return self._cloud(self.sums, self.counts, frame_ids)
+
+    def snapshot(self, frame_ids: list[int]) -> tuple[FusedCloud, np.ndarray]:
+        """The cloud of the frames added so far and each point's voxel key, leaving the
+        accumulator as it was: a live scene looks at its map many times, and its last ``finish``
+        must be the very computation an upload of the same frames does (merging at other points
+        would change the order of the float sums)."""
+        if not self._pending:
+            return self._cloud(self.sums, self.counts, frame_ids), self.keys
+        keys, sums, counts = _reduce_by_key(
+            np.concatenate([self.keys] + [k for k, _, _ in self._pending]),
+            np.concatenate([self.sums] + [s for _, s, _ in self._pending]),
+            np.concatenate([self.counts] + [c for _, _, c in self._pending]),
+        )
+        return self._cloud(sums, counts, frame_ids), keys
+
+    def _cloud(self, sums: np.ndarray, counts: np.ndarray, frame_ids: list[int]) -> FusedCloud:
+        n = np.maximum(counts, 1)[:, None]
+        mean = sums / n
         points = mean[:, :3].astype(np.float32)
         colors = np.clip(np.rint(mean[:, 3:]), 0, 255).astype(np.uint8)
 

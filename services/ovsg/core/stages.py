@@ -52,6 +52,11 @@ def fuse(
         provenance_block=PROVENANCE_BLOCK_M,
         progress=progress,
     )
+    return check_fused(cloud, params)
+
+
+def check_fused(cloud: FusedCloud, params: SceneParams) -> FusedCloud:
+    """``cloud`` if it has enough points to segment, else InvalidInput."""
     if len(cloud.points) < params.knn + 1:
         raise InvalidInput(
             f"the frames fuse to only {len(cloud.points)} points; check the depth scale and poses"

@@ -129,14 +129,32 @@ class ScenePipeline:
         encoding; the stages before are run again (they are deterministic) and only the crop
         batches selection does not hold yet are encoded."""
         progress = Progress(self.store, scene_id, cancel=cancel)
-        stats: dict = {}
         self.scratch_dir.mkdir(parents=True, exist_ok=True)
         work = Path(tempfile.mkdtemp(prefix=f"{scene_id}-", dir=self.scratch_dir))
         try:
-            t = time.perf_counter()
+            started = time.perf_counter()
             progress.enter(Stage.loading)
             root = extract_archive(Path(upload_path), work / "unpacked", self.max_unpacked_bytes)
             dataset = open_dataset(root, fmt)
+            return self.run_dataset(scene_id, dataset, params, progress, resume=resume, started=started)
+        finally:
+            shutil.rmtree(work, ignore_errors=True)
+
+    def run_dataset(
+        self,
+        scene_id: str,
+        dataset: RGBDDataset,
+        params: SceneParams,
+        progress: Progress,
+        resume: ResumePoint | None = None,
+        cloud: FusedCloud | None = None,
+        started: float | None = None,
+    ) -> dict:
+        """``run`` from an opened dataset on; ``cloud``: its frames already fused (a live scene's
+        map), so mapping is skipped."""
+        stats: dict = {}
+        try:
+            t = time.perf_counter() if started is None else started
             plan = stages.select_frames(dataset, params)
             stats.update(
                 format=dataset.format, n_frames_total=plan.n_frames_total, n_frames=len(plan.positions)
@@ -145,7 +163,10 @@ class ScenePipeline:
 
             t = time.perf_counter()
             progress.enter(Stage.mapping)
-            cloud = stages.fuse(dataset, plan, params, progress=progress.update)
+            if cloud is None:
+                cloud = stages.fuse(dataset, plan, params, progress=progress.update)
+            else:
+                stages.check_fused(cloud, params)
             stats.update(n_points=len(cloud.points), seconds_mapping=round(time.perf_counter() - t, 3))
 
             t = time.perf_counter()
@@ -188,8 +209,6 @@ class ScenePipeline:
         except BaseException:
             self._drop_selection_state(scene_id)
             raise
-        finally:
-            shutil.rmtree(work, ignore_errors=True)
 
     def _drop_selection_state(self, scene_id: str) -> None:
         try:

@@ -8,6 +8,7 @@ from contextlib import AbstractAsyncContextManager
 from fastapi import Depends, FastAPI
 
 from .. import __version__
+from ..common.frames import FrameLog
 from ..common.interfaces import EncoderAPI
 from ..common.jobs import JobQueue
 from ..common.settings import Settings
@@ -15,7 +16,7 @@ from ..common.store import Store
 from .deps import QueryContext, require_api_key
 from .http_errors import install_error_handlers
 from .metrics import MetricsMiddleware
-from .routes import events, export, graph, health, prompt_lists, scenes, search, viewer
+from .routes import events, export, graph, health, live, prompt_lists, scenes, search, viewer
 from .search import Searcher, build_searcher
 
 Lifespan = Callable[[FastAPI], AbstractAsyncContextManager[None]]
@@ -29,10 +30,13 @@ def create_app(
     *,
     searcher: Searcher | None = None,
     lifespan: Lifespan | None = None,
+    frames: FrameLog | None = None,
+    live_jobs: JobQueue | None = None,
 ) -> FastAPI:
     """The FastAPI app; the caller owns (and closes) store, jobs and encoder.
 
     Pass ``searcher`` to share one scene cache with the gRPC server of the same process, and
+    ``frames`` and ``live_jobs`` (the live scenes' frame logs and job bus) to take live scenes, and
     ``lifespan`` to start and stop what the process runs beside the app (``ovsg query``). The
     process should run single-threaded BLAS (``ovsg.runtime``): queries
     are small matrix products served many at a time.
@@ -50,6 +54,8 @@ def create_app(
         encoder=encoder,
         settings=settings,
         searcher=searcher or build_searcher(store, encoder),
+        frames=frames,
+        live_jobs=live_jobs,
     )
     install_error_handlers(app)
     app.add_middleware(MetricsMiddleware)
@@ -57,6 +63,7 @@ def create_app(
     # Search first: routes are matched in order, and queries are the hot path.
     api_key = [Depends(require_api_key)] if settings.api_key_set else []
     app.include_router(search.router, dependencies=api_key)
+    app.include_router(live.router, dependencies=api_key)
     app.include_router(scenes.router, dependencies=api_key)
     app.include_router(prompt_lists.router, dependencies=api_key)
     app.include_router(graph.router, dependencies=api_key)

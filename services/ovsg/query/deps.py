@@ -9,6 +9,7 @@ from typing import Annotated
 from fastapi import Depends, Header, Request
 
 from ..common.errors import Unauthorized
+from ..common.frames import FrameLog
 from ..common.interfaces import EncoderAPI
 from ..common.jobs import JobQueue
 from ..common.settings import Settings
@@ -24,6 +25,8 @@ class QueryContext:
     encoder: EncoderAPI
     settings: Settings
     searcher: Searcher
+    frames: FrameLog | None = None  # live scenes' frame logs; None: this server takes no live scenes
+    live_jobs: JobQueue | None = None
 
 
 # Dependencies are `async def`: they never block, and a sync one costs a threadpool hop per request.

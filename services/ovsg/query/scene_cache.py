@@ -28,10 +28,15 @@ class LoadedScene:
     object_json: list[str] = field(repr=False, default_factory=list)
 
 
+# A live scene answers over the map built so far (docs/live.md).
+ANSWERING = (SceneStatus.ready, SceneStatus.live)
+
+
 def require_ready(store: Store, scene_id: str) -> SceneRecord:
-    """The scene's record; NotFound if unknown, Conflict naming the status unless it is ready."""
+    """The scene's record; NotFound if unknown, Conflict naming the status unless it is ready (or
+    live)."""
     record = store.require_scene(scene_id)
-    if record.status is not SceneStatus.ready:
+    if record.status not in ANSWERING:
         raise Conflict(f"scene {scene_id!r} is {record.status.value}, not ready")
     return record
 
@@ -121,6 +126,9 @@ class SceneCache:
         data = self.store.get_artifact(scene_id, name)
         if data is not None:
             return data
-        if self.store.get_scene(scene_id) is None:  # deleted while we were reading it
+        record = self.store.get_scene(scene_id)
+        if record is None:  # deleted while we were reading it
             raise NotFound(f"scene {scene_id!r} does not exist")
+        if record.status is not SceneStatus.ready:  # live before its first map, or it just ended
+            raise Conflict(f"scene {scene_id!r} is {record.status.value} and has no map yet")
         raise OvsgError(f"scene {scene_id!r} is ready but its artifact {name} is missing")

@@ -1,0 +1,547 @@
+"""Live scenes: frames mapped as they arrive, the map published while it grows, finished like an
+upload (docs/live.md).
+
+One ``LiveSession`` per live scene, run by the ``LiveWorker`` that holds the scene's job. It reads
+the scene's frame log (``ovsg.common.frames``) in order and, per frame:
+
+- writes it to a scratch folder in the Replica layout (so the folder *is* an upload of the frames),
+- decodes and fuses it into the running voxel grid (``VoxelAccumulator.add``: constant cost per frame).
+
+Beside it an updater thread publishes the map every ``update_s`` while frames come: it segments a
+snapshot of the grid, keeps object ids stable by matching the new segments to the last map's by the
+voxels they share, associates views in the frames that arrived since (at most ``views_frames`` of
+them: bounded work per update), encodes their crops and feeds them to an incremental min-entropy
+selection (``core.strategies``), and writes objects, features, point cloud and thumbnails with
+status ``live``. The end marker (``finish``, or the idle timeout) stops the updater; the exact
+upload pipeline then runs on the folder with the grid already fused, so the scene ends as an
+upload of the same frames would.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from ..common import artifacts
+from ..common.errors import InvalidInput, OvsgError
+from ..common.frames import FrameLog, LiveFrame, LiveSetup
+from ..common.interfaces import EncoderAPI, ViewRef
+from ..common.jobs import Delivery, JobQueue
+from ..common.prompts import default_entropy_prompts, default_label_prompts, prompt_text, resolve_prompts
+from ..common.schemas import BestView, ObjectNode, SceneParams, SceneStatus
+from ..common.store import Store
+from ..core import stages
+from ..core.crops import crop_and_resize, thumbnail_jpeg
+from ..core.datasets import ReplicaDataset
+from ..core.datasets.base import Frame, pinhole
+from ..core.datasets.files import read_color, read_depth
+from ..core.entropy import cosine, l2_normalise, view_stats
+from ..core.fusion import VoxelAccumulator, backproject
+from ..core.strategies import SceneAccumulator, ViewBatch
+from ..core.views import associate_views
+from .pipeline import Progress, SceneCancelled, ScenePipeline
+
+log = logging.getLogger(__name__)
+
+IdleAction = Literal["finish", "fail"]
+
+
+@dataclass
+class LiveConfig:
+    update_s: float = 0.5  # at most one map update starts per this long
+    idle_s: float = 300.0  # no frame for this long: the scene is finished (or failed)
+    idle_action: IdleAction = "finish"
+    views_frames: int = 4  # newest frames whose views an update encodes (bounded work per update)
+    encode_batch: int = 32
+    prompt_template: str = "{}"
+
+
+@dataclass
+class _MapState:
+    """What the last published map was: its voxels' stable ids and the next free id."""
+
+    keys: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    ids: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    next_id: int = 0
+    thumbnails: dict[int, ViewRef] = field(default_factory=dict)  # view each stored thumbnail shows
+
+
+def stable_ids(
+    state: _MapState, keys: np.ndarray, labels: np.ndarray, n_segments: int
+) -> tuple[np.ndarray, int]:
+    """Per segment of the new map, its stable id; and the next free id.
+
+    A new segment keeps the id of the previous object it shares the most voxels with when that
+    object also shares the most with it (mutual best match); any other segment (an object seen
+    for the first time, or the smaller part of a split) gets a fresh id. ``keys`` are the voxel
+    keys of the new points (sorted, as the accumulator keeps them), ``labels`` their segments."""
+    out = np.full(n_segments, -1, dtype=np.int64)
+    next_id = state.next_id
+    if len(state.keys) and n_segments:
+        at = np.clip(np.searchsorted(state.keys, keys), 0, len(state.keys) - 1)
+        previous = np.where(state.keys[at] == keys, state.ids[at], -1)
+        both = (labels >= 0) & (previous >= 0)
+        if both.any():
+            pairs, counts = np.unique(
+                np.stack([labels[both].astype(np.int64), previous[both]], axis=1), axis=0, return_counts=True
+            )
+            # Best previous id per new segment and best new segment per previous id (ties: lower id).
+            order = np.lexsort((pairs[:, 1], -counts, pairs[:, 0]))
+            seg_sorted = pairs[order, 0]
+            first = order[np.r_[True, seg_sorted[1:] != seg_sorted[:-1]]]
+            best_prev = {int(pairs[i, 0]): int(pairs[i, 1]) for i in first}
+            order = np.lexsort((pairs[:, 0], -counts, pairs[:, 1]))
+            prev_sorted = pairs[order, 1]
+            first = order[np.r_[True, prev_sorted[1:] != prev_sorted[:-1]]]
+            best_new = {int(pairs[i, 1]): int(pairs[i, 0]) for i in first}
+            for seg, prev in best_prev.items():
+                if best_new.get(prev) == seg:
+                    out[seg] = prev
+    fresh = np.flatnonzero(out < 0)
+    out[fresh] = next_id + np.arange(len(fresh))
+    return out, next_id + len(fresh)
+
+
+class _Selection:
+    """Per stable object id, the min-entropy view so far (the selection service's accumulator,
+    in-process: a live map needs a snapshot of it at every update, which finalize does not give)."""
+
+    def __init__(self, encoder: EncoderAPI, params: SceneParams, store: Store, template: str):
+        info = encoder.info()
+        lookup = store.get_prompt_list
+        self.labels = resolve_prompts(params.label_prompts or default_label_prompts(info.name), lookup)
+        entropy = resolve_prompts(params.entropy_prompts or default_entropy_prompts(info.name), lookup)
+        self.entropy_embeddings = self._embed(encoder, entropy, template)
+        self.label_embeddings = self._embed(encoder, self.labels, template)
+        self.logit_scale = float(info.logit_scale)
+        self.dim = info.dim
+        self.accumulator = SceneAccumulator(params.selection)
+
+    @staticmethod
+    def _embed(encoder: EncoderAPI, labels: list[str], template: str) -> np.ndarray:
+        return l2_normalise(encoder.encode_texts([prompt_text(label, template) for label in labels]))
+
+    def add(self, views: list[ViewRef], features: np.ndarray) -> None:
+        features = l2_normalise(features).astype(np.float32)
+        stats = view_stats(features, self.entropy_embeddings, self.logit_scale)
+        label_index = cosine(features, self.label_embeddings).argmax(axis=1)
+        self.accumulator.add(ViewBatch(views, features, stats.entropy, stats.max_score, label_index))
+
+
+class LiveSession:
+    def __init__(
+        self,
+        scene_id: str,
+        setup: LiveSetup,
+        params: SceneParams,
+        store: Store,
+        frames: FrameLog,
+        encoder: EncoderAPI,
+        pipeline: ScenePipeline,
+        config: LiveConfig,
+        scratch_dir: Path,
+        cancel: threading.Event | None = None,
+    ):
+        self.scene_id, self.setup, self.params = scene_id, setup, params
+        self.store, self.frames, self.encoder, self.pipeline = store, frames, encoder, pipeline
+        self.config = config
+        self.cancel = cancel or threading.Event()
+        cam = setup.camera
+        self.K = pinhole(cam.fx, cam.fy, cam.cx, cam.cy)
+        scratch_dir.mkdir(parents=True, exist_ok=True)
+        self.folder = Path(tempfile.mkdtemp(prefix=f"live-{scene_id}-", dir=scratch_dir))
+        (self.folder / "results").mkdir()
+        # As stages.fuse builds it, so that the last finish is the upload's computation.
+        self.acc = VoxelAccumulator(params.voxel_size, max(stages.PROVENANCE_BLOCK_M, params.voxel_size))
+        self.poses: list[tuple[float, ...]] = []  # of every frame kept, in the folder's order
+        self.frame_ids: list[int] = []  # folder positions of the fused frames (every stride-th)
+        self.rejected = 0
+        self.last_error: str | None = None
+        self._fresh: list[tuple[int, Frame]] = []  # (fused position, frame) since the last update
+        self._lock = threading.Lock()  # accumulator, frame lists, _fresh
+        self._map = _MapState()
+        self._selection: _Selection | None = None
+        self._mapped = 0  # frames the published map covers
+        self._updates = 0
+        self._update_seconds = 0.0
+        self._stop_updates = threading.Event()
+        self._stats_written: dict | None = None
+
+    # -- the session --------------------------------------------------------------------------------
+    def run(self) -> dict:
+        """Map until the end marker, then build the scene; returns its stats. Raises SceneCancelled
+        when ``cancel`` is set (the worker stops: another takes the scene over from the log)."""
+        updater = threading.Thread(target=self._update_loop, name=f"live-{self.scene_id}", daemon=True)
+        updater.start()
+        try:
+            after: str | None = None
+            last_frame = time.monotonic()
+            while True:
+                if self.cancel.is_set():
+                    raise SceneCancelled(f"live scene {self.scene_id} handed back: the worker is stopping")
+                entries = self.frames.read(self.scene_id, after, count=16, block_ms=200)
+                if not entries:
+                    if self.store.get_scene(self.scene_id) is None:
+                        raise _Deleted()
+                    if time.monotonic() - last_frame > self.config.idle_s:
+                        self._on_idle()
+                    continue
+                last_frame = time.monotonic()
+                for entry in entries:
+                    after = entry.id
+                    if entry.frame is None:
+                        self._stop_updater(updater)
+                        return self._finish()
+                    self._integrate(entry.frame)
+        finally:
+            self._stop_updater(updater)
+            shutil.rmtree(self.folder, ignore_errors=True)
+
+    def _stop_updater(self, updater: threading.Thread) -> None:
+        self._stop_updates.set()
+        updater.join()
+
+    def _on_idle(self) -> None:
+        idle = f"no frame for {self.config.idle_s:g} s"
+        if self.config.idle_action == "finish" and self.frame_ids:
+            log.info("live scene %s: %s, finishing", self.scene_id, idle)
+            self.frames.finish(self.scene_id)  # the end marker: read next, like a client's finish
+            return
+        raise LiveFailed(f"{idle} (idle timeout)" + ("" if self.frame_ids else "; no frame was mapped"))
+
+    # -- per frame ----------------------------------------------------------------------------------
+    def _integrate(self, live: LiveFrame) -> None:
+        """Write the frame into the folder, fuse it if its position is on the stride."""
+        position = len(self.poses)
+        ext = ".jpg" if live.color[:2] == b"\xff\xd8" else ".png"
+        color_path = self.folder / "results" / f"frame{position:06d}{ext}"
+        depth_path = self.folder / "results" / f"depth{position:06d}.png"
+        color_path.write_bytes(live.color)
+        depth_path.write_bytes(live.depth)
+        cam = self.setup.camera
+        try:
+            color = read_color(color_path, f"frame {position}: color")
+            depth = read_depth(depth_path, f"frame {position}: depth", self.setup.depth_scale)
+            for name, shape in (("color", color.shape[:2]), ("depth", depth.shape)):
+                if shape != (cam.h, cam.w):
+                    raise InvalidInput(
+                        f"frame {position}: {name} is {shape[1]}x{shape[0]}, not {cam.w}x{cam.h}"
+                    )
+        except OvsgError as e:  # the query service checked the headers; a body can still be broken
+            color_path.unlink()
+            depth_path.unlink()
+            self.rejected += 1
+            self.last_error = e.message
+            log.warning("live scene %s: frame skipped: %s", self.scene_id, e.message)
+            return
+        self.poses.append(live.meta.pose)
+        if position % self.params.stride:
+            return
+        pose = np.array(live.meta.pose, dtype=np.float64).reshape(4, 4)
+        frame = Frame(position, color, depth, pose, self.K, self.K)
+        world, rgb = backproject(frame, self.params.depth_trunc)
+        with self._lock:
+            fused = len(self.frame_ids)
+            self.acc.add(fused, world, rgb)
+            self.frame_ids.append(position)
+            self._fresh.append((fused, frame))
+            del self._fresh[: -self.config.views_frames]
+
+    # -- map updates --------------------------------------------------------------------------------
+    def _update_loop(self) -> None:
+        while not self._stop_updates.is_set():
+            started = time.monotonic()
+            try:
+                if len(self.frame_ids) > self._mapped:
+                    self._update()
+                self._write_stats()
+            except OvsgError as e:  # e.g. an encoder replica down: the next update tries again
+                log.warning("live scene %s: map update failed: %s", self.scene_id, e.message)
+            except Exception:
+                log.exception("live scene %s: map update failed", self.scene_id)
+            self._stop_updates.wait(max(0.0, self.config.update_s - (time.monotonic() - started)))
+
+    def _update(self) -> None:
+        t = time.perf_counter()
+        with self._lock:
+            cloud, keys = self.acc.snapshot(list(self.frame_ids))
+            fresh, self._fresh = self._fresh, []
+            mapped = len(self.frame_ids)
+        if len(cloud.points) < self.params.knn + 1:
+            return
+        seg = stages.segment(cloud, self.params)
+        ids, next_id = stable_ids(self._map, keys, seg.labels, seg.n_segments)
+        if self._selection is None:
+            self._selection = _Selection(self.encoder, self.params, self.store, self.config.prompt_template)
+        views, by_view = self._encode_views(cloud, seg.labels, ids, fresh)
+        point_ids = np.where(seg.labels >= 0, ids[np.maximum(seg.labels, 0)], -1)
+        geometry = stages.object_geometry(cloud.points, seg.labels, seg.n_segments)
+        nodes, features, thumbs = self._objects(geometry, ids, by_view)
+        out = {
+            artifacts.OBJECTS: artifacts.encode_objects(nodes),
+            artifacts.FEATURES: artifacts.encode_matrix(features),
+            artifacts.POINTCLOUD: artifacts.encode_ply(
+                cloud.points, cloud.colors, point_ids.astype(np.int32)
+            ),
+            **thumbs,
+        }
+        self.store.put_artifacts(self.scene_id, out)
+        self._map = _MapState(keys, point_ids, next_id, self._map.thumbnails)
+        self._mapped = mapped
+        self._updates += 1
+        self._update_seconds = time.perf_counter() - t
+        log.debug(
+            "live scene %s: map of %d frames, %d objects, %d views", self.scene_id, mapped, len(nodes), views
+        )
+
+    def _encode_views(
+        self, cloud, labels: np.ndarray, ids: np.ndarray, fresh: list[tuple[int, Frame]]
+    ) -> tuple[int, dict[tuple[int, int], Frame]]:
+        """Views of the current segments in the fresh frames, encoded into the selection under their
+        stable ids; returns the count and the frames by (stable id, frame index) for thumbnails."""
+        assert self._selection is not None
+        if not fresh:
+            return 0, {}
+        table = associate_views(cloud, labels, fresh, stages.view_params(self.params))
+        if len(table) == 0:
+            return 0, {}
+        size = self.encoder.info().input_size
+        frame_of = dict(fresh)
+        crops, views, by_view = [], [], {}
+        for p in np.unique(table.frame_pos):
+            rows = np.flatnonzero(table.frame_pos == p)
+            frame = frame_of[int(p)]
+            crops.append(crop_and_resize(frame.color, table.bbox[rows], size))
+            for r in rows:
+                x0, y0, x1, y1 = (float(v) for v in table.bbox[r])
+                stable = int(ids[table.segment[r]])
+                views.append(ViewRef(stable, frame.index, (x0, y0, x1, y1), int(table.visible[r])))
+                by_view[(stable, frame.index)] = frame
+        all_crops = np.concatenate(crops)
+        for start in range(0, len(views), self.config.encode_batch):
+            stop = start + self.config.encode_batch
+            self._selection.add(views[start:stop], self.encoder.encode_images(all_crops[start:stop]))
+        return len(views), by_view
+
+    def _objects(
+        self, geometry, ids: np.ndarray, by_view: dict[tuple[int, int], Frame]
+    ) -> tuple[list[ObjectNode], np.ndarray, dict[str, bytes]]:
+        assert self._selection is not None
+        sel = self._selection
+        features = np.zeros((len(geometry), sel.dim), dtype=np.float64)
+        chosen = [sel.accumulator.result(int(ids[g.object_id])) for g in geometry]
+        for row, c in enumerate(chosen):
+            if c is not None:
+                features[row] = c.feature
+        features = l2_normalise(features)
+        scores = cosine(features, sel.label_embeddings)
+        nodes, thumbs = [], {}
+        for g, c, row in zip(geometry, chosen, scores, strict=True):
+            stable = int(ids[g.object_id])
+            label, score, view = "", 0.0, None
+            if c is not None:
+                index = int(row.argmax()) if c.label_index is None else c.label_index
+                label, score, view = sel.labels[index], float(row[index]), c.view
+                frame = by_view.get((stable, c.view.frame))
+                if frame is not None and self._map.thumbnails.get(stable) != c.view:
+                    thumbs[artifacts.thumbnail(stable)] = thumbnail_jpeg(frame.color, c.view.bbox)
+                    self._map.thumbnails[stable] = c.view
+            nodes.append(
+                ObjectNode(
+                    id=stable,
+                    label=label,
+                    label_score=score,
+                    n_points=g.n_points,
+                    centroid=list(g.centroid),
+                    aabb_min=list(g.aabb_min),
+                    aabb_max=list(g.aabb_max),
+                    best_view=None if view is None else BestView(frame=view.frame, bbox=list(view.bbox)),
+                    entropy=None if c is None else c.entropy,
+                    n_views=0 if c is None else c.n_views,
+                )
+            )
+        return nodes, features.astype(np.float32), thumbs
+
+    def live_stats(self) -> dict:
+        return {
+            "frames_received": self.frames.received(self.scene_id),
+            "frames_integrated": len(self.poses),
+            "frames_fused": len(self.frame_ids),
+            "frames_mapped": self._mapped,
+            "frames_rejected": self.rejected,
+            "map_updates": self._updates,
+            "seconds_last_update": round(self._update_seconds, 3),
+        }
+
+    def _write_stats(self) -> None:
+        """The record's stats while live (this thread is the record's one writer meanwhile)."""
+        stats = self.live_stats()
+        if stats == self._stats_written:
+            return
+        fields: dict = {"stats": stats}
+        if self.last_error:
+            fields["error"] = f"frames skipped, last: {self.last_error}"
+        if self.store.get_scene(self.scene_id) is not None:
+            self.store.update_scene(self.scene_id, **fields)
+            self._stats_written = stats
+
+    # -- the end ------------------------------------------------------------------------------------
+    def _finish(self) -> dict:
+        """The upload pipeline over the folder (a Replica dataset of the frames), the grid fused so
+        far standing in for its mapping: the same computation an upload of these frames runs."""
+        if not self.poses:
+            raise LiveFailed("finished without any frame")
+        live = self.live_stats()
+        with (self.folder / "traj.txt").open("w") as f:
+            for pose in self.poses:
+                f.write(" ".join(repr(float(v)) for v in pose) + "\n")
+        cam = self.setup.camera
+        camera = {**cam.model_dump(), "scale": self.setup.depth_scale}
+        (self.folder / "cam_params.json").write_text(json.dumps({"camera": camera}))
+        dataset = ReplicaDataset(self.folder)
+        with self._lock:
+            cloud = self.acc.finish(list(self.frame_ids))
+        self.store.delete_artifacts(self.scene_id)
+        self.store.update_scene(
+            self.scene_id, status=SceneStatus.running, stage=None, progress=0.0, error=None
+        )
+        progress = Progress(self.store, self.scene_id, cancel=self.cancel)
+        stats = self.pipeline.run_dataset(self.scene_id, dataset, self.params, progress, cloud=cloud)
+        stats.update(format="live", **{k: v for k, v in live.items() if k != "seconds_last_update"})
+        return stats
+
+
+class LiveFailed(OvsgError):
+    """The live scene ends failed (idle timeout, nothing to map)."""
+
+
+class _Deleted(Exception):
+    """The scene was deleted while live."""
+
+
+class LiveWorker:
+    """Takes live jobs off their bus and runs one ``LiveSession`` at a time; a job is acknowledged
+    when its scene is ready, failed or deleted. Stopping hands the scene back at once (its frames
+    stay in the log for the next worker); a worker that dies leaves its job pending until another
+    reclaims it after ``job_reclaim_s``."""
+
+    def __init__(
+        self,
+        store: Store,
+        jobs: JobQueue,
+        frames: FrameLog,
+        encoder: EncoderAPI,
+        pipeline: ScenePipeline,
+        config: LiveConfig,
+        scratch_dir: Path,
+        consumer: str | None = None,
+        heartbeat_s: float = 30.0,
+    ):
+        self.store, self.jobs, self.frames, self.encoder, self.pipeline = (
+            store,
+            jobs,
+            frames,
+            encoder,
+            pipeline,
+        )
+        self.config, self.scratch_dir = config, Path(scratch_dir)
+        self.consumer = consumer or f"live-{os.uname().nodename}-{os.getpid()}"
+        self.heartbeat_s = heartbeat_s
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self.run_forever, name="live-worker", daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout: float | None = 30.0) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+
+    def run_forever(self) -> None:
+        while not self._stop.is_set():
+            try:
+                delivery = self.jobs.claim(self.consumer, block_ms=500)
+            except Exception:
+                log.exception("could not read the live job bus")
+                self._stop.wait(2.0)
+                continue
+            if delivery is not None:
+                self.process(delivery)
+
+    def process(self, delivery: Delivery) -> None:
+        scene_id = delivery.job.scene_id
+        record = self.store.get_scene(scene_id)
+        setup = self.frames.setup(scene_id)
+        if record is None or record.status is not SceneStatus.live or setup is None:
+            if record is not None and record.status is SceneStatus.live:
+                self._fail(scene_id, "the scene's frame log is gone")
+            self.frames.delete(scene_id)
+            self.jobs.ack(delivery.id)
+            return
+        log.info("live scene %s taken by %s", scene_id, self.consumer)
+        self.store.update_scene(scene_id, stats={**record.stats, "live_worker": self.consumer})
+        beat = threading.Event()
+        heart = threading.Thread(target=self._heartbeat, args=(delivery.id, beat), daemon=True)
+        heart.start()
+        session = LiveSession(
+            scene_id,
+            setup,
+            record.params,
+            self.store,
+            self.frames,
+            self.encoder,
+            self.pipeline,
+            self.config,
+            self.scratch_dir,
+            cancel=self._stop,
+        )
+        try:
+            stats = session.run()
+        except SceneCancelled:
+            new_id = self.jobs.release(delivery)
+            log.info("live scene %s handed back by %s: job %s", scene_id, self.consumer, new_id)
+            return
+        except _Deleted:
+            self.store.delete_artifacts(scene_id)
+        except OvsgError as e:
+            self._fail(scene_id, e.message)
+        except Exception as e:
+            log.exception("live scene %s failed", scene_id)
+            self._fail(scene_id, f"internal error: {type(e).__name__}: {e}")
+        else:
+            if self.store.get_scene(scene_id) is None:
+                self.store.delete_artifacts(scene_id)
+            else:
+                self.store.update_scene(
+                    scene_id, status=SceneStatus.ready, stage=None, progress=1.0, stats=stats
+                )
+                log.info("live scene %s ready: %d frames", scene_id, stats.get("frames_integrated", 0))
+        finally:
+            beat.set()
+        self.frames.delete(scene_id)
+        self.jobs.ack(delivery.id)
+
+    def _heartbeat(self, delivery_id: str, done: threading.Event) -> None:
+        while not done.wait(self.heartbeat_s):
+            try:
+                self.jobs.touch(delivery_id, self.consumer)
+            except Exception:
+                log.warning("heartbeat for live job %s failed", delivery_id, exc_info=True)
+
+    def _fail(self, scene_id: str, message: str) -> None:
+        log.warning("live scene %s failed: %s", scene_id, message)
+        self.store.delete_artifacts(scene_id)
+        if self.store.get_scene(scene_id) is not None:
+            self.store.update_scene(scene_id, status=SceneStatus.failed, stage=None, error=message)

@@ -1,0 +1,50 @@
+"""The pieces of a live map: snapshots of the voxel grid that leave it as an upload would build
+it, and stable object ids across re-segmentations."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ovsg.core.fusion import VoxelAccumulator
+from ovsg.ingestion.live import _MapState, stable_ids
+
+
+def _frames(n: int, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
+    rng = np.random.default_rng(seed)
+    return [(rng.uniform(-1, 1, (5000, 3)), rng.integers(0, 255, (5000, 3))) for _ in range(n)]
+
+
+def test_snapshots_leave_the_grid_as_an_upload_builds_it() -> None:
+    frames = _frames(6)
+    upload, live = VoxelAccumulator(0.05, 0.1), VoxelAccumulator(0.05, 0.1)
+    for p, (world, rgb) in enumerate(frames):
+        upload.add(p, world, rgb)
+        live.add(p, world, rgb)
+        cloud, keys = live.snapshot(list(range(p + 1)))
+        reference = VoxelAccumulator(0.05, 0.1)
+        for q, (w, c) in enumerate(frames[: p + 1]):
+            reference.add(q, w, c)
+        expected = reference.finish(list(range(p + 1)))
+        assert np.array_equal(cloud.points, expected.points) and np.array_equal(keys, reference.keys)
+        assert np.array_equal(cloud.block_frames, expected.block_frames)
+    a, b = upload.finish(list(range(6))), live.finish(list(range(6)))
+    assert np.array_equal(a.points, b.points) and np.array_equal(a.colors, b.colors)
+    assert np.array_equal(a.block_of_point, b.block_of_point)
+
+
+def test_ids_follow_the_voxels_objects_share() -> None:
+    keys = np.arange(100, dtype=np.int64)
+    state = _MapState(keys=keys, ids=np.where(keys < 40, 7, np.where(keys < 80, 9, -1)), next_id=10)
+    # New map: more voxels; 0..39 still one segment (was 7); 40..79 split into 40..69 and 70..79
+    # (was 9); 100..119 new.
+    new_keys = np.arange(120, dtype=np.int64)
+    labels = np.full(120, -1)
+    labels[:40], labels[40:70], labels[70:80], labels[100:] = 2, 0, 1, 3
+    ids, next_id = stable_ids(state, new_keys, labels, 4)
+    assert ids[2] == 7 and ids[0] == 9, ids  # the same object, and the bigger part of the split
+    assert sorted(ids[[1, 3]]) == [10, 11] and next_id == 12  # the smaller part and the new one
+
+
+def test_a_first_map_numbers_its_objects_from_zero() -> None:
+    ids, next_id = stable_ids(_MapState(), np.arange(10), np.array([0, 0, 1, 1, -1, 2, 2, 2, 1, 0]), 3)
+    assert ids.tolist() == [0, 1, 2] and next_id == 3
