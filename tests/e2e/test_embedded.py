@@ -13,6 +13,7 @@ from ovsg_client import OvsgClient, OvsgClientError
 from tests.conftest import free_port
 from tests.procs import ServiceProcess
 
+from .live_checks import stream_and_check
 from .scene_checks import build_archive, majority_instance, upload_and_check_colours
 
 pytestmark = pytest.mark.slow
@@ -107,3 +108,8 @@ def test_bad_inputs_fail_cleanly_and_the_server_keeps_running(server, tmp_path) 
     assert not list((data_dir / "scratch").iterdir())
     assert proc.proc.poll() is None
     assert client.health()
+
+
+def test_ovsg_stream_replays_a_folder_live_and_ends_as_its_upload(server, tmp_path) -> None:
+    client, _, _, url = server
+    stream_and_check(client, url, tmp_path)

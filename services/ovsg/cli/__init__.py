@@ -15,7 +15,7 @@ from .. import __version__
 
 def build_parser() -> argparse.ArgumentParser:
     from ..evaluation import cli as evaluation
-    from . import client, encoder, health, ingestion, query, segment, selection, serve
+    from . import client, encoder, health, ingestion, query, segment, selection, serve, stream
 
     parser = argparse.ArgumentParser(
         prog="ovsg",
@@ -24,7 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"ovsg {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in (serve, client, query, ingestion, encoder, selection, segment, evaluation, health):
+    for module in (serve, client, stream, query, ingestion, encoder, selection, segment, evaluation, health):
         module.register(sub)
     return parser
 

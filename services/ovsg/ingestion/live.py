@@ -172,6 +172,7 @@ class LiveSession:
         self._map = _MapState()
         self._selection: _Selection | None = None
         self._mapped = 0  # frames the published map covers
+        self._n_objects = self._n_points = 0
         self._updates = 0
         self._update_seconds = 0.0
         self._stop_updates = threading.Event()
@@ -298,6 +299,7 @@ class LiveSession:
         self.store.put_artifacts(self.scene_id, out)
         self._map = _MapState(keys, point_ids, next_id, self._map.thumbnails)
         self._mapped = mapped
+        self._n_objects, self._n_points = len(nodes), len(cloud.points)
         self._updates += 1
         self._update_seconds = time.perf_counter() - t
         log.debug(
@@ -379,6 +381,8 @@ class LiveSession:
             "frames_fused": len(self.frame_ids),
             "frames_mapped": self._mapped,
             "frames_rejected": self.rejected,
+            "n_objects": self._n_objects,
+            "n_points": self._n_points,
             "map_updates": self._updates,
             "seconds_last_update": round(self._update_seconds, 3),
         }
@@ -417,7 +421,8 @@ class LiveSession:
         )
         progress = Progress(self.store, self.scene_id, cancel=self.cancel)
         stats = self.pipeline.run_dataset(self.scene_id, dataset, self.params, progress, cloud=cloud)
-        stats.update(format="live", **{k: v for k, v in live.items() if k != "seconds_last_update"})
+        kept = ("frames_received", "frames_integrated", "frames_rejected", "map_updates")
+        stats.update(format="live", **{k: live[k] for k in kept})
         return stats
 
 
