@@ -304,10 +304,11 @@ class QueryProcess(Process):
 
 
 def build_query(settings: Settings) -> QueryProcess:
-    """One ``ovsg query`` process: the REST app and the gRPC Query server over Redis, sharing one
+    """One ``ovsg query`` process: the REST app and the gRPC Query (and Ingest) server over Redis, sharing one
     scene cache and cross-scene index. The app's lifespan starts the gRPC server and closes
     everything; every worker process binds the same gRPC port (SO_REUSEPORT, gRPC's default on
     Linux), so the kernel spreads gRPC connections over the workers as it does HTTP ones."""
+    from .query import ingest_grpc
     from .query.grpc_server import create_server
 
     proc = QueryProcess()
@@ -319,7 +320,10 @@ def build_query(settings: Settings) -> QueryProcess:
     proc.closers += [store.close, jobs.close, live_jobs.close, frames.close, encoder.close]
     shared = searcher(settings, store, encoder)
     grpc_server = create_server(
-        shared, grpc_address(settings.host, settings.grpc_port), server_options(settings)
+        shared,
+        grpc_address(settings.host, settings.grpc_port),
+        server_options(settings),
+        also=[ingest_grpc.binding(store, frames)],
     )
     proc.grpc = grpc_server
 

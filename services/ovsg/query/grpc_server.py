@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import grpc
 
 from ..common.errors import InvalidInput
@@ -90,6 +92,12 @@ def binding(searcher: Searcher) -> ServiceBinding:
     return ServiceBinding(query_pb2_grpc.add_QueryServicer_to_server, QueryServicer(searcher), SERVICE_NAME)
 
 
-def create_server(searcher: Searcher, address: str, options: ServerOptions | None = None) -> GrpcServer:
-    """The Query server (not started) on ``address``; port 0 picks a free port."""
-    return build_server(address, [binding(searcher)], "query", options=options)
+def create_server(
+    searcher: Searcher,
+    address: str,
+    options: ServerOptions | None = None,
+    also: Sequence[ServiceBinding] = (),
+) -> GrpcServer:
+    """The Query server (not started) on ``address``, with the services in ``also`` (Ingest);
+    port 0 picks a free port."""
+    return build_server(address, [binding(searcher), *also], "query", options=options)
