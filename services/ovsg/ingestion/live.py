@@ -151,8 +151,10 @@ class LiveSession:
         config: LiveConfig,
         scratch_dir: Path,
         cancel: threading.Event | None = None,
+        worker: str = "",
     ):
         self.scene_id, self.setup, self.params = scene_id, setup, params
+        self.worker = worker  # the consumer mapping the scene, shown in its stats
         self.store, self.frames, self.encoder, self.pipeline = store, frames, encoder, pipeline
         self.config = config
         self.cancel = cancel or threading.Event()
@@ -385,6 +387,7 @@ class LiveSession:
             "n_points": self._n_points,
             "map_updates": self._updates,
             "seconds_last_update": round(self._update_seconds, 3),
+            "live_worker": self.worker,
         }
 
     def _write_stats(self) -> None:
@@ -496,7 +499,6 @@ class LiveWorker:
             self.jobs.ack(delivery.id)
             return
         log.info("live scene %s taken by %s", scene_id, self.consumer)
-        self.store.update_scene(scene_id, stats={**record.stats, "live_worker": self.consumer})
         beat = threading.Event()
         heart = threading.Thread(target=self._heartbeat, args=(delivery.id, beat), daemon=True)
         heart.start()
@@ -511,6 +513,7 @@ class LiveWorker:
             self.config,
             self.scratch_dir,
             cancel=self._stop,
+            worker=self.consumer,
         )
         try:
             stats = session.run()
