@@ -76,6 +76,16 @@ def _reduce_by_key(keys: np.ndarray, sums: np.ndarray, counts: np.ndarray) -> tu
     return keys[starts], np.add.reduceat(sums[order], starts, axis=0), np.add.reduceat(counts[order], starts)
 
 
+@dataclass(frozen=True)
+class ReducedFrame:
+    """One frame's pixels summed per voxel, and the provenance blocks it touched."""
+
+    keys: np.ndarray
+    sums: np.ndarray
+    counts: np.ndarray
+    block_keys: np.ndarray
+
+
 class VoxelAccumulator:
     """Running per-voxel sums of position and colour.
 
@@ -92,17 +102,27 @@ class VoxelAccumulator:
         self._pending: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self._pending_rows = 0
         self._block_pairs: list[np.ndarray] = []  # unique (block key, frame position) pairs
+        # The last snapshot's grid and how many pending frames it holds: the next one adds only
+        # the frames since (still summing each voxel's frames in order, as one reduction does).
+        self._snap: tuple[np.ndarray, np.ndarray, np.ndarray, int] | None = None
 
     def add(self, position: int, world: np.ndarray, rgb: np.ndarray) -> None:
+        self.add_reduced(position, self.reduce(world, rgb))
+
+    def reduce(self, world: np.ndarray, rgb: np.ndarray) -> ReducedFrame:
+        """The costly part of ``add``, independent of the grid (threads may run it ahead)."""
         ijk = np.floor(world / self.voxel_size)
         values = np.concatenate([world, rgb.astype(np.float64)], axis=1)
         keys, sums, counts = _reduce_by_key(_pack(ijk), values, np.ones(len(world), dtype=np.int64))
         # Blocks this frame touched, from its voxel centres (cheaper than from every pixel).
         centres = sums[:, :3] / counts[:, None]
-        bkeys = np.unique(_pack(np.floor(centres / self.block_size)))
+        return ReducedFrame(keys, sums, counts, np.unique(_pack(np.floor(centres / self.block_size))))
+
+    def add_reduced(self, position: int, frame: ReducedFrame) -> None:
+        bkeys = frame.block_keys
         self._block_pairs.append(np.stack([bkeys, np.full(len(bkeys), position, dtype=np.int64)], axis=1))
-        self._pending.append((keys, sums, counts))
-        self._pending_rows += len(keys)
+        self._pending.append((frame.keys, frame.sums, frame.counts))
+        self._pending_rows += len(frame.keys)
         if self._pending_rows > 2_000_000:
             self._merge()
 
@@ -115,6 +135,7 @@ class VoxelAccumulator:
             np.concatenate([self.counts] + [c for _, _, c in self._pending]),
         )
         self._pending, self._pending_rows = [], 0
+        self._snap = None
         if len(self._block_pairs) > 64:  # keep the pair list compact as well
             self._block_pairs = [np.unique(np.concatenate(self._block_pairs), axis=0)]
 
@@ -129,11 +150,14 @@ class VoxelAccumulator:
         would change the order of the float sums)."""
         if not self._pending:
             return self._cloud(self.sums, self.counts, frame_ids), self.keys
+        base_keys, base_sums, base_counts, done = self._snap or (self.keys, self.sums, self.counts, 0)
+        rest = self._pending[done:]
         keys, sums, counts = _reduce_by_key(
-            np.concatenate([self.keys] + [k for k, _, _ in self._pending]),
-            np.concatenate([self.sums] + [s for _, s, _ in self._pending]),
-            np.concatenate([self.counts] + [c for _, _, c in self._pending]),
+            np.concatenate([base_keys] + [k for k, _, _ in rest]),
+            np.concatenate([base_sums] + [s for _, s, _ in rest]),
+            np.concatenate([base_counts] + [c for _, _, c in rest]),
         )
+        self._snap = (keys, sums, counts, len(self._pending))
         return self._cloud(sums, counts, frame_ids), keys
 
     def _cloud(self, sums: np.ndarray, counts: np.ndarray, frame_ids: list[int]) -> FusedCloud:

@@ -26,7 +26,9 @@ import shutil
 import tempfile
 import threading
 import time
-from dataclasses import dataclass, field
+import uuid
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
@@ -46,7 +48,7 @@ from ..core.datasets import ReplicaDataset
 from ..core.datasets.base import Frame, pinhole
 from ..core.datasets.files import read_color, read_depth
 from ..core.entropy import cosine, l2_normalise, view_stats
-from ..core.fusion import VoxelAccumulator, backproject
+from ..core.fusion import ReducedFrame, VoxelAccumulator, backproject
 from ..core.strategies import SceneAccumulator, ViewBatch
 from ..core.views import associate_views
 from .pipeline import Progress, SceneCancelled, ScenePipeline
@@ -138,6 +140,15 @@ class _Selection:
         self.accumulator.add(ViewBatch(views, features, stats.entropy, stats.max_score, label_index))
 
 
+@dataclass(frozen=True)
+class _Prepared:
+    pose: tuple[float, ...]
+    color_path: Path
+    depth_path: Path
+    frame: Frame
+    reduced: ReducedFrame
+
+
 class LiveSession:
     def __init__(
         self,
@@ -179,6 +190,8 @@ class LiveSession:
         self._update_seconds = 0.0
         self._stop_updates = threading.Event()
         self._stats_written: dict | None = None
+        # Frames read together are decoded and reduced in parallel (numpy and PIL release the GIL).
+        self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix=f"live-{scene_id}-frames")
 
     # -- the session --------------------------------------------------------------------------------
     def run(self) -> dict:
@@ -192,7 +205,7 @@ class LiveSession:
             while True:
                 if self.cancel.is_set():
                     raise SceneCancelled(f"live scene {self.scene_id} handed back: the worker is stopping")
-                entries = self.frames.read(self.scene_id, after, count=16, block_ms=200)
+                entries = self.frames.read(self.scene_id, after, count=8, block_ms=200)
                 if not entries:
                     if self.store.get_scene(self.scene_id) is None:
                         raise _Deleted()
@@ -200,14 +213,16 @@ class LiveSession:
                         self._on_idle()
                     continue
                 last_frame = time.monotonic()
-                for entry in entries:
-                    after = entry.id
-                    if entry.frame is None:
-                        self._stop_updater(updater)
-                        return self._finish()
-                    self._integrate(entry.frame)
+                frames = [e.frame for e in entries if e.frame is not None]
+                for prepared in self._pool.map(self._prepare, frames):  # in order
+                    self._integrate(prepared)
+                after = entries[-1].id
+                if entries[-1].frame is None:  # the end marker is the log's last entry
+                    self._stop_updater(updater)
+                    return self._finish()
         finally:
             self._stop_updater(updater)
+            self._pool.shutdown()
             shutil.rmtree(self.folder, ignore_errors=True)
 
     def _stop_updater(self, updater: threading.Thread) -> None:
@@ -223,39 +238,49 @@ class LiveSession:
         raise LiveFailed(f"{idle} (idle timeout)" + ("" if self.frame_ids else "; no frame was mapped"))
 
     # -- per frame ----------------------------------------------------------------------------------
-    def _integrate(self, live: LiveFrame) -> None:
-        """Write the frame into the folder, fuse it if its position is on the stride."""
-        position = len(self.poses)
+    def _prepare(self, live: LiveFrame) -> _Prepared | str:
+        """Decode, back-project and voxel-reduce one frame (threads run this for the frames read
+        together); the error message for a frame the worker cannot use."""
         ext = ".jpg" if live.color[:2] == b"\xff\xd8" else ".png"
-        color_path = self.folder / "results" / f"frame{position:06d}{ext}"
-        depth_path = self.folder / "results" / f"depth{position:06d}.png"
+        token = uuid.uuid4().hex
+        color_path = self.folder / f"incoming-{token}-color{ext}"
+        depth_path = self.folder / f"incoming-{token}-depth.png"
         color_path.write_bytes(live.color)
         depth_path.write_bytes(live.depth)
         cam = self.setup.camera
         try:
-            color = read_color(color_path, f"frame {position}: color")
-            depth = read_depth(depth_path, f"frame {position}: depth", self.setup.depth_scale)
+            color = read_color(color_path, "color")
+            depth = read_depth(depth_path, "depth", self.setup.depth_scale)
             for name, shape in (("color", color.shape[:2]), ("depth", depth.shape)):
                 if shape != (cam.h, cam.w):
-                    raise InvalidInput(
-                        f"frame {position}: {name} is {shape[1]}x{shape[0]}, not {cam.w}x{cam.h}"
-                    )
+                    raise InvalidInput(f"{name} is {shape[1]}x{shape[0]}, not {cam.w}x{cam.h}")
         except OvsgError as e:  # the query service checked the headers; a body can still be broken
             color_path.unlink()
             depth_path.unlink()
+            return e.message
+        pose = np.array(live.meta.pose, dtype=np.float64).reshape(4, 4)
+        frame = Frame(-1, color, depth, pose, self.K, self.K)
+        reduced = self.acc.reduce(*backproject(frame, self.params.depth_trunc))
+        return _Prepared(live.meta.pose, color_path, depth_path, frame, reduced)
+
+    def _integrate(self, prepared: _Prepared | str) -> None:
+        """Put a prepared frame into the folder at the next position; fuse it if that is on the stride."""
+        position = len(self.poses)
+        if isinstance(prepared, str):
             self.rejected += 1
-            self.last_error = e.message
-            log.warning("live scene %s: frame skipped: %s", self.scene_id, e.message)
+            self.last_error = f"frame {position + self.rejected - 1} of the stream: {prepared}"
+            log.warning("live scene %s: frame skipped: %s", self.scene_id, self.last_error)
             return
-        self.poses.append(live.meta.pose)
+        ext = prepared.color_path.suffix
+        prepared.color_path.rename(self.folder / "results" / f"frame{position:06d}{ext}")
+        prepared.depth_path.rename(self.folder / "results" / f"depth{position:06d}.png")
+        self.poses.append(prepared.pose)
         if position % self.params.stride:
             return
-        pose = np.array(live.meta.pose, dtype=np.float64).reshape(4, 4)
-        frame = Frame(position, color, depth, pose, self.K, self.K)
-        world, rgb = backproject(frame, self.params.depth_trunc)
+        frame = replace(prepared.frame, index=position)
         with self._lock:
             fused = len(self.frame_ids)
-            self.acc.add(fused, world, rgb)
+            self.acc.add_reduced(fused, prepared.reduced)
             self.frame_ids.append(position)
             self._fresh.append((fused, frame))
             del self._fresh[: -self.config.views_frames]
