@@ -73,6 +73,9 @@ def test_live_scene_answers_while_it_grows_and_ends_as_its_upload(serve, room, t
     assert majority_instance(scene, xyz, segment, top["id"]) == scene.object_by_color("red").id, top
     labels = client.label(live.id, ["red", "blue"])
     assert set(labels) == {str(i) for i in first} or set(labels) == set(first), labels
+    with pytest.raises(OvsgClientError) as err:
+        client.graph(live.id)
+    assert err.value.status == 409 and "is live" in err.value.message, err.value
     with_view = next(o for o in first.values() if o["best_view"] is not None)
     assert client.thumbnail(live.id, with_view["id"])[:2] == b"\xff\xd8"
 

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 from ..common import artifacts
 from ..common.errors import Conflict
-from ..common.schemas import ObjectNode, SceneGraphEdges
+from ..common.schemas import ObjectNode, SceneGraphEdges, SceneStatus
 from .scene_cache import LoadedScene, SceneCache
 
 
@@ -24,6 +24,8 @@ def load_graph(cache: SceneCache, scene_id: str) -> SceneGraph:
     """The graph of a ready scene; Conflict for a scene ingested before graphs existed."""
     scene = cache.get(scene_id)
     data = cache.store.get_artifact(scene_id, artifacts.GRAPH)
+    if data is None and scene.record.status is SceneStatus.live:
+        raise Conflict(f"scene {scene_id!r} is live: its graph is built when it is finished")
     if data is None:
         raise Conflict(f"scene {scene_id!r} was built without a graph; upload it again to get one")
     return SceneGraph(scene, artifacts.decode_graph(data))
