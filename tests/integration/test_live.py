@@ -170,3 +170,40 @@ def test_idle_timeout(tmp_path, room, action) -> None:
                 assert err.value.status == 409  # nothing half-written is served
     finally:
         system.close()
+
+
+def test_a_stopping_worker_hands_the_live_scene_over(tmp_path, room) -> None:
+    """SIGTERM's path: the worker stops mid-stream, its job goes back at once, another worker maps
+    the scene again from the log; the finished scene is still the upload of every frame."""
+    from ovsg.ingestion.live import LiveWorker
+
+    scene, frames = room
+    settings = Settings(data_dir=tmp_path / "data", model="probe-color", live_update_s=0.2, live_idle_s=60)
+    system = build_embedded(settings)
+    try:
+        with http_server(system.app) as url, OvsgClient(url, timeout=120) as client:
+            camera = intrinsics(scene)
+            live = client.live_scene(camera, params=E2E_PARAMS)
+            live.send_frames(frames[:10])
+            first = system.live_workers[0]
+            wait_for(client, live.id, lambda r: r["stats"].get("frames_mapped") == 10)
+            first.stop()
+            assert not first._thread.is_alive()
+            live.send_frames(frames[10:])  # taken while no worker holds the scene
+            second = LiveWorker(
+                first.store, first.jobs, first.frames, first.encoder, first.pipeline, first.config,
+                first.scratch_dir, consumer="second",
+            )  # fmt: skip
+            second.start()
+            try:
+                record = wait_for(client, live.id, lambda r: r["stats"].get("live_worker") == "second")
+                assert record["status"] == "live", record
+                final = live.finish(wait=True, timeout=300)
+            finally:
+                second.stop()
+            assert final["status"] == "ready" and final["stats"]["frames_integrated"] == 24, final
+            upload = client.upload(write_replica_folder(frames, camera, tmp_path / "same"), params=E2E_PARAMS)
+            assert client.wait(upload["id"], timeout=300)["status"] == "ready"
+            assert_same_scene(client, live.id, upload["id"])
+    finally:
+        system.close()

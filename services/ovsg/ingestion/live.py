@@ -517,12 +517,17 @@ class LiveWorker:
         scene_id = delivery.job.scene_id
         record = self.store.get_scene(scene_id)
         setup = self.frames.setup(scene_id)
-        if record is None or record.status is not SceneStatus.live or setup is None:
-            if record is not None and record.status is SceneStatus.live:
+        # Running: a worker stopped or died during the finish; the log still ends with its marker.
+        resumable = (SceneStatus.live, SceneStatus.running)
+        ours = record is not None and record.format == "live" and record.status in resumable
+        if record is None or not ours or setup is None:
+            if ours:
                 self._fail(scene_id, "the scene's frame log is gone")
             self.frames.delete(scene_id)
             self.jobs.ack(delivery.id)
             return
+        if record.status is SceneStatus.running:  # the map is rebuilt from the log, then finished
+            self.store.update_scene(scene_id, status=SceneStatus.live, stage=None, progress=0.0)
         log.info("live scene %s taken by %s", scene_id, self.consumer)
         beat = threading.Event()
         heart = threading.Thread(target=self._heartbeat, args=(delivery.id, beat), daemon=True)
