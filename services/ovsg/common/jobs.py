@@ -72,14 +72,14 @@ class RedisJobQueue(JobQueue):
         self,
         url: str,
         reclaim_idle_ms: int = 15 * 60 * 1000,
-        stream: str = keys.JOBS_STREAM,
-        group: str = keys.JOBS_GROUP,
+        stream: str | None = None,
+        group: str | None = None,
     ):
         """``stream`` and ``group``: the upload jobs by default; live scenes have a bus of their own
         (``keys.LIVE_JOBS_STREAM``) so that a long live scene never holds an upload up."""
         # Any: redis-py types every reply as bytes | str | Awaitable; this client returns bytes.
         self.r: Any = redis.Redis.from_url(url)
-        self.stream, self.group = stream, group
+        self.stream, self.group = stream or keys.JOBS_STREAM, group or keys.JOBS_GROUP
         self.reclaim_idle_ms = reclaim_idle_ms
         self._group_ready = False
 
