@@ -56,6 +56,7 @@ from .pipeline import Progress, SceneCancelled, ScenePipeline
 log = logging.getLogger(__name__)
 
 IdleAction = Literal["finish", "fail"]
+STATS_EVERY_S = 0.25  # the reader refreshes the record's counts at most this often
 
 
 @dataclass
@@ -190,6 +191,8 @@ class LiveSession:
         self._update_seconds = 0.0
         self._stop_updates = threading.Event()
         self._stats_written: dict | None = None
+        self._stats_lock = threading.Lock()
+        self._stats_at = 0.0
         # Frames read together are decoded and reduced in parallel (numpy and PIL release the GIL).
         self._pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix=f"live-{scene_id}-frames")
 
@@ -216,6 +219,8 @@ class LiveSession:
                 frames = [e.frame for e in entries if e.frame is not None]
                 for prepared in self._pool.map(self._prepare, frames):  # in order
                     self._integrate(prepared)
+                if time.monotonic() - self._stats_at >= STATS_EVERY_S:
+                    self._write_stats()
                 after = entries[-1].id
                 if entries[-1].frame is None:  # the end marker is the log's last entry
                     self._stop_updater(updater)
@@ -416,16 +421,19 @@ class LiveSession:
         }
 
     def _write_stats(self) -> None:
-        """The record's stats while live (this thread is the record's one writer meanwhile)."""
-        stats = self.live_stats()
-        if stats == self._stats_written:
-            return
-        fields: dict = {"stats": stats}
-        if self.last_error:
-            fields["error"] = f"frames skipped, last: {self.last_error}"
-        if self.store.get_scene(self.scene_id) is not None:
-            self.store.update_scene(self.scene_id, **fields)
-            self._stats_written = stats
+        """The record's stats while live; the reader (after frames) and the updater (after a map)
+        both call it, one at a time, so the record's counts never go back."""
+        with self._stats_lock:
+            self._stats_at = time.monotonic()
+            stats = self.live_stats()
+            if stats == self._stats_written:
+                return
+            fields: dict = {"stats": stats}
+            if self.last_error:
+                fields["error"] = f"frames skipped, last: {self.last_error}"
+            if self.store.get_scene(self.scene_id) is not None:
+                self.store.update_scene(self.scene_id, **fields)
+                self._stats_written = stats
 
     # -- the end ------------------------------------------------------------------------------------
     def _finish(self) -> dict:
