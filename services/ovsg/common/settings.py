@@ -195,6 +195,7 @@ def add_arguments(
         spellings = [flag(name)] + ([aliases[name]] if aliases and name in aliases else [])
         value = getattr(current, name)
         help_text = f"{field.description} (env {env_name(name)}; now: {'unset' if value is None else value})"
+        help_text = help_text.replace("%", "%%")  # argparse formats help with %
         if field.annotation is bool:
             group.add_argument(
                 *spellings,
