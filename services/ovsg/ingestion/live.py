@@ -298,6 +298,8 @@ class LiveSession:
                 if len(self.frame_ids) > self._mapped:
                     self._update()
                 self._write_stats()
+            except _UpdateAbandoned:
+                return
             except OvsgError as e:  # e.g. an encoder replica down: the next update tries again
                 log.warning("live scene %s: map update failed: %s", self.scene_id, e.message)
             except Exception:
@@ -363,6 +365,8 @@ class LiveSession:
                 by_view[(stable, frame.index)] = frame
         all_crops = np.concatenate(crops)
         for start in range(0, len(views), self.config.encode_batch):
+            if self._stop_updates.is_set():  # the finish waits for this thread: give way at once
+                raise _UpdateAbandoned()
             stop = start + self.config.encode_batch
             self._selection.add(views[start:stop], self.encoder.encode_images(all_crops[start:stop]))
         return len(views), by_view
@@ -464,6 +468,10 @@ class LiveSession:
 
 class LiveFailed(OvsgError):
     """The live scene ends failed (idle timeout, nothing to map)."""
+
+
+class _UpdateAbandoned(Exception):
+    """A map update stopped half-way because the session ends; nothing of it was published."""
 
 
 class _Deleted(Exception):
