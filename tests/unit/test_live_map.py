@@ -48,3 +48,19 @@ def test_ids_follow_the_voxels_objects_share() -> None:
 def test_a_first_map_numbers_its_objects_from_zero() -> None:
     ids, next_id = stable_ids(_MapState(), np.arange(10), np.array([0, 0, 1, 1, -1, 2, 2, 2, 1, 0]), 3)
     assert ids.tolist() == [0, 1, 2] and next_id == 3
+
+
+def test_the_frame_kernel_sums_as_the_numpy_reduction_does() -> None:
+    """Within float64 rounding (the order of the additions differs from numpy's reduceat)."""
+    from ovsg.core.fusion import _pack, _reduce_by_key
+
+    rng = np.random.default_rng(5)
+    world, rgb = rng.uniform(-1, 1, (50000, 3)), rng.integers(0, 255, (50000, 3)).astype(np.uint8)
+    got = VoxelAccumulator(0.05, 0.1).reduce(world, rgb)
+    keys, sums, counts = _reduce_by_key(
+        _pack(np.floor(world / 0.05)),
+        np.concatenate([world, rgb.astype(np.float64)], axis=1),
+        np.ones(50000, np.int64),
+    )
+    assert np.array_equal(got.keys, keys) and np.array_equal(got.counts, counts)
+    np.testing.assert_allclose(got.sums, sums, rtol=1e-12, atol=1e-12)

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._fuse_reduce import sum_runs
 from .datasets.base import Frame
 
 ProgressFn = Callable[[float], None]
@@ -111,9 +112,11 @@ class VoxelAccumulator:
 
     def reduce(self, world: np.ndarray, rgb: np.ndarray) -> ReducedFrame:
         """The costly part of ``add``, independent of the grid (threads may run it ahead)."""
-        ijk = np.floor(world / self.voxel_size)
-        values = np.concatenate([world, rgb.astype(np.float64)], axis=1)
-        keys, sums, counts = _reduce_by_key(_pack(ijk), values, np.ones(len(world), dtype=np.int64))
+        packed = _pack(np.floor(world / self.voxel_size))
+        order = np.argsort(packed, kind="stable")
+        keys, sums, counts = sum_runs(
+            order, packed[order], np.ascontiguousarray(world), np.ascontiguousarray(rgb)
+        )
         # Blocks this frame touched, from its voxel centres (cheaper than from every pixel).
         centres = sums[:, :3] / counts[:, None]
         return ReducedFrame(keys, sums, counts, np.unique(_pack(np.floor(centres / self.block_size))))
