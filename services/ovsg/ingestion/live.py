@@ -466,8 +466,8 @@ class LiveSession:
         return stats
 
 
-class LiveFailed(OvsgError):
-    """The live scene ends failed (idle timeout, nothing to map)."""
+class LiveFailed(Exception):
+    """The live scene ends failed (idle timeout, nothing to map); the message is its error."""
 
 
 class _UpdateAbandoned(Exception):
@@ -569,6 +569,8 @@ class LiveWorker:
             return
         except _Deleted:
             self.store.delete_artifacts(scene_id)
+        except LiveFailed as e:
+            self._fail(scene_id, str(e))
         except OvsgError as e:
             self._fail(scene_id, e.message)
         except Exception as e:
