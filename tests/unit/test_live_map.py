@@ -64,3 +64,29 @@ def test_the_frame_kernel_sums_as_the_numpy_reduction_does() -> None:
     )
     assert np.array_equal(got.keys, keys) and np.array_equal(got.counts, counts)
     np.testing.assert_allclose(got.sums, sums, rtol=1e-12, atol=1e-12)
+
+
+def test_the_backprojection_kernel_is_the_numpy_formula() -> None:
+    from ovsg.core.datasets.base import Frame, pinhole
+    from ovsg.core.fusion import backproject
+
+    rng = np.random.default_rng(7)
+    depth = rng.uniform(0.0, 5.0, (48, 64)).astype(np.float32)
+    depth[::7, ::5] = 0.0
+    depth[3, 4] = np.nan
+    color = rng.integers(0, 255, (96, 128, 3)).astype(np.uint8)  # another resolution, as ScanNet's
+    angle = 0.3
+    pose = np.eye(4)
+    pose[:3, :3] = [[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0], [0, 0, 1]]
+    pose[:3, 3] = [0.5, -1.0, 2.0]
+    frame = Frame(0, color, depth, pose, pinhole(120, 118, 64, 48), pinhole(60, 59, 32, 24))
+    world, rgb = backproject(frame, 3.3)
+
+    v, u = np.nonzero((depth > 0) & (depth <= 3.3) & np.isfinite(depth))
+    z = depth[v, u].astype(np.float64)
+    x, y = (u - 32) * z / 60, (v - 24) * z / 59
+    expected = np.stack([x, y, z], axis=1) @ pose[:3, :3].T + pose[:3, 3]
+    uc = np.clip(np.rint(x / z * 120 + 64).astype(np.int64), 0, 127)
+    vc = np.clip(np.rint(y / z * 118 + 48).astype(np.int64), 0, 95)
+    np.testing.assert_allclose(world, expected, rtol=0, atol=1e-12)
+    assert np.array_equal(rgb, color[vc, uc])

@@ -33,3 +33,38 @@ def sum_runs(
             sums[r, 3 + c] += np.float64(rgb[p, c])
         counts[r] += 1
     return keys, sums, counts
+
+
+@nb.njit(cache=True, nogil=True)
+def backproject_pixels(
+    depth: np.ndarray, depth_trunc: float, K: np.ndarray, pose: np.ndarray, color: np.ndarray, Kc: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``fusion.backproject`` in one pass: the valid pixels in row-major order, their world points
+    and their colours sampled through the colour intrinsics."""
+    h, w = depth.shape
+    hc, wc = color.shape[0], color.shape[1]
+    n = 0
+    for v in range(h):
+        for u in range(w):
+            d = depth[v, u]
+            if d > 0 and d <= depth_trunc and np.isfinite(d):
+                n += 1
+    world = np.empty((n, 3), np.float64)
+    rgb = np.empty((n, 3), np.uint8)
+    i = 0
+    for v in range(h):
+        for u in range(w):
+            d = depth[v, u]
+            if not (d > 0 and d <= depth_trunc and np.isfinite(d)):
+                continue
+            z = np.float64(d)
+            x = (u - K[0, 2]) * z / K[0, 0]
+            y = (v - K[1, 2]) * z / K[1, 1]
+            for r in range(3):
+                world[i, r] = x * pose[r, 0] + y * pose[r, 1] + z * pose[r, 2] + pose[r, 3]
+            uc = min(max(np.int64(np.rint(x / z * Kc[0, 0] + Kc[0, 2])), 0), wc - 1)
+            vc = min(max(np.int64(np.rint(y / z * Kc[1, 1] + Kc[1, 2])), 0), hc - 1)
+            for c in range(3):
+                rgb[i, c] = color[vc, uc, c]
+            i += 1
+    return world, rgb

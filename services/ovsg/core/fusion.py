@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._fuse_reduce import sum_runs
+from ._fuse_reduce import backproject_pixels, sum_runs
 from .datasets.base import Frame
 
 ProgressFn = Callable[[float], None]
@@ -51,22 +51,16 @@ class FusedCloud:
 
 
 def backproject(frame: Frame, depth_trunc: float) -> tuple[np.ndarray, np.ndarray]:
-    """Valid depth pixels -> world points (float64) and their colours (uint8)."""
-    depth = frame.depth
-    v, u = np.nonzero((depth > 0) & (depth <= depth_trunc) & np.isfinite(depth))
-    z = depth[v, u].astype(np.float64)
-    K = frame.K_depth
-    x = (u - K[0, 2]) * z / K[0, 0]
-    y = (v - K[1, 2]) * z / K[1, 1]
-    cam = np.stack([x, y, z], axis=1)
-    R, t = frame.world_T_camera[:3, :3], frame.world_T_camera[:3, 3]
-    world = cam @ R.T + t
-    # Colour may have another resolution (ScanNet): sample it through the colour intrinsics.
-    Kc = frame.K_color
-    hc, wc = frame.color.shape[:2]
-    uc = np.clip(np.rint(x / z * Kc[0, 0] + Kc[0, 2]).astype(np.int64), 0, wc - 1)
-    vc = np.clip(np.rint(y / z * Kc[1, 1] + Kc[1, 2]).astype(np.int64), 0, hc - 1)
-    return world, frame.color[vc, uc]
+    """Valid depth pixels (row-major order) -> world points (float64) and their colours (uint8),
+    the colour sampled through its own intrinsics (ScanNet's colour has another resolution)."""
+    return backproject_pixels(
+        np.ascontiguousarray(frame.depth),
+        float(np.float32(depth_trunc)),  # compared as the float32 depth is, as numpy did
+        np.ascontiguousarray(frame.K_depth, dtype=np.float64),
+        np.ascontiguousarray(frame.world_T_camera, dtype=np.float64),
+        np.ascontiguousarray(frame.color),
+        np.ascontiguousarray(frame.K_color, dtype=np.float64),
+    )
 
 
 def _reduce_by_key(keys: np.ndarray, sums: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, ...]:
