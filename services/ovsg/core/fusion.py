@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._fuse_reduce import backproject_pixels, sum_runs
 from .datasets.base import Frame
 
 ProgressFn = Callable[[float], None]
@@ -50,22 +51,16 @@ class FusedCloud:
 
 
 def backproject(frame: Frame, depth_trunc: float) -> tuple[np.ndarray, np.ndarray]:
-    """Valid depth pixels -> world points (float64) and their colours (uint8)."""
-    depth = frame.depth
-    v, u = np.nonzero((depth > 0) & (depth <= depth_trunc) & np.isfinite(depth))
-    z = depth[v, u].astype(np.float64)
-    K = frame.K_depth
-    x = (u - K[0, 2]) * z / K[0, 0]
-    y = (v - K[1, 2]) * z / K[1, 1]
-    cam = np.stack([x, y, z], axis=1)
-    R, t = frame.world_T_camera[:3, :3], frame.world_T_camera[:3, 3]
-    world = cam @ R.T + t
-    # Colour may have another resolution (ScanNet): sample it through the colour intrinsics.
-    Kc = frame.K_color
-    hc, wc = frame.color.shape[:2]
-    uc = np.clip(np.rint(x / z * Kc[0, 0] + Kc[0, 2]).astype(np.int64), 0, wc - 1)
-    vc = np.clip(np.rint(y / z * Kc[1, 1] + Kc[1, 2]).astype(np.int64), 0, hc - 1)
-    return world, frame.color[vc, uc]
+    """Valid depth pixels (row-major order) -> world points (float64) and their colours (uint8),
+    the colour sampled through its own intrinsics (ScanNet's colour has another resolution)."""
+    return backproject_pixels(
+        np.ascontiguousarray(frame.depth),
+        float(np.float32(depth_trunc)),  # compared as the float32 depth is, as numpy did
+        np.ascontiguousarray(frame.K_depth, dtype=np.float64),
+        np.ascontiguousarray(frame.world_T_camera, dtype=np.float64),
+        np.ascontiguousarray(frame.color),
+        np.ascontiguousarray(frame.K_color, dtype=np.float64),
+    )
 
 
 def _reduce_by_key(keys: np.ndarray, sums: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -74,6 +69,16 @@ def _reduce_by_key(keys: np.ndarray, sums: np.ndarray, counts: np.ndarray) -> tu
     keys = keys[order]
     starts = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]])
     return keys[starts], np.add.reduceat(sums[order], starts, axis=0), np.add.reduceat(counts[order], starts)
+
+
+@dataclass(frozen=True)
+class ReducedFrame:
+    """One frame's pixels summed per voxel, and the provenance blocks it touched."""
+
+    keys: np.ndarray
+    sums: np.ndarray
+    counts: np.ndarray
+    block_keys: np.ndarray
 
 
 class VoxelAccumulator:
@@ -92,17 +97,29 @@ class VoxelAccumulator:
         self._pending: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self._pending_rows = 0
         self._block_pairs: list[np.ndarray] = []  # unique (block key, frame position) pairs
+        # The last snapshot's grid and how many pending frames it holds: the next one adds only
+        # the frames since (still summing each voxel's frames in order, as one reduction does).
+        self._snap: tuple[np.ndarray, np.ndarray, np.ndarray, int] | None = None
 
     def add(self, position: int, world: np.ndarray, rgb: np.ndarray) -> None:
-        ijk = np.floor(world / self.voxel_size)
-        values = np.concatenate([world, rgb.astype(np.float64)], axis=1)
-        keys, sums, counts = _reduce_by_key(_pack(ijk), values, np.ones(len(world), dtype=np.int64))
+        self.add_reduced(position, self.reduce(world, rgb))
+
+    def reduce(self, world: np.ndarray, rgb: np.ndarray) -> ReducedFrame:
+        """The costly part of ``add``, independent of the grid (threads may run it ahead)."""
+        packed = _pack(np.floor(world / self.voxel_size))
+        order = np.argsort(packed, kind="stable")
+        keys, sums, counts = sum_runs(
+            order, packed[order], np.ascontiguousarray(world), np.ascontiguousarray(rgb)
+        )
         # Blocks this frame touched, from its voxel centres (cheaper than from every pixel).
         centres = sums[:, :3] / counts[:, None]
-        bkeys = np.unique(_pack(np.floor(centres / self.block_size)))
+        return ReducedFrame(keys, sums, counts, np.unique(_pack(np.floor(centres / self.block_size))))
+
+    def add_reduced(self, position: int, frame: ReducedFrame) -> None:
+        bkeys = frame.block_keys
         self._block_pairs.append(np.stack([bkeys, np.full(len(bkeys), position, dtype=np.int64)], axis=1))
-        self._pending.append((keys, sums, counts))
-        self._pending_rows += len(keys)
+        self._pending.append((frame.keys, frame.sums, frame.counts))
+        self._pending_rows += len(frame.keys)
         if self._pending_rows > 2_000_000:
             self._merge()
 
@@ -115,13 +132,34 @@ class VoxelAccumulator:
             np.concatenate([self.counts] + [c for _, _, c in self._pending]),
         )
         self._pending, self._pending_rows = [], 0
+        self._snap = None
         if len(self._block_pairs) > 64:  # keep the pair list compact as well
             self._block_pairs = [np.unique(np.concatenate(self._block_pairs), axis=0)]
 
     def finish(self, frame_ids: list[int]) -> FusedCloud:
         self._merge()
-        n = np.maximum(self.counts, 1)[:, None]
-        mean = self.sums / n
+        return self._cloud(self.sums, self.counts, frame_ids)
+
+    def snapshot(self, frame_ids: list[int]) -> tuple[FusedCloud, np.ndarray]:
+        """The cloud of the frames added so far and each point's voxel key, leaving the
+        accumulator as it was: a live scene looks at its map many times, and its last ``finish``
+        must be the very computation an upload of the same frames does (merging at other points
+        would change the order of the float sums)."""
+        if not self._pending:
+            return self._cloud(self.sums, self.counts, frame_ids), self.keys
+        base_keys, base_sums, base_counts, done = self._snap or (self.keys, self.sums, self.counts, 0)
+        rest = self._pending[done:]
+        keys, sums, counts = _reduce_by_key(
+            np.concatenate([base_keys] + [k for k, _, _ in rest]),
+            np.concatenate([base_sums] + [s for _, s, _ in rest]),
+            np.concatenate([base_counts] + [c for _, _, c in rest]),
+        )
+        self._snap = (keys, sums, counts, len(self._pending))
+        return self._cloud(sums, counts, frame_ids), keys
+
+    def _cloud(self, sums: np.ndarray, counts: np.ndarray, frame_ids: list[int]) -> FusedCloud:
+        n = np.maximum(counts, 1)[:, None]
+        mean = sums / n
         points = mean[:, :3].astype(np.float32)
         colors = np.clip(np.rint(mean[:, 3:]), 0, 255).astype(np.uint8)
 

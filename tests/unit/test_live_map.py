@@ -1,0 +1,92 @@
+"""The pieces of a live map: snapshots of the voxel grid that leave it as an upload would build
+it, and stable object ids across re-segmentations."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ovsg.core.fusion import VoxelAccumulator
+from ovsg.ingestion.live import _MapState, stable_ids
+
+
+def _frames(n: int, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
+    rng = np.random.default_rng(seed)
+    return [(rng.uniform(-1, 1, (5000, 3)), rng.integers(0, 255, (5000, 3))) for _ in range(n)]
+
+
+def test_snapshots_leave_the_grid_as_an_upload_builds_it() -> None:
+    frames = _frames(6)
+    upload, live = VoxelAccumulator(0.05, 0.1), VoxelAccumulator(0.05, 0.1)
+    for p, (world, rgb) in enumerate(frames):
+        upload.add(p, world, rgb)
+        live.add(p, world, rgb)
+        cloud, keys = live.snapshot(list(range(p + 1)))
+        reference = VoxelAccumulator(0.05, 0.1)
+        for q, (w, c) in enumerate(frames[: p + 1]):
+            reference.add(q, w, c)
+        expected = reference.finish(list(range(p + 1)))
+        assert np.array_equal(cloud.points, expected.points) and np.array_equal(keys, reference.keys)
+        assert np.array_equal(cloud.block_frames, expected.block_frames)
+    a, b = upload.finish(list(range(6))), live.finish(list(range(6)))
+    assert np.array_equal(a.points, b.points) and np.array_equal(a.colors, b.colors)
+    assert np.array_equal(a.block_of_point, b.block_of_point)
+
+
+def test_ids_follow_the_voxels_objects_share() -> None:
+    keys = np.arange(100, dtype=np.int64)
+    state = _MapState(keys=keys, ids=np.where(keys < 40, 7, np.where(keys < 80, 9, -1)), next_id=10)
+    # New map: more voxels; 0..39 still one segment (was 7); 40..79 split into 40..69 and 70..79
+    # (was 9); 100..119 new.
+    new_keys = np.arange(120, dtype=np.int64)
+    labels = np.full(120, -1)
+    labels[:40], labels[40:70], labels[70:80], labels[100:] = 2, 0, 1, 3
+    ids, next_id = stable_ids(state, new_keys, labels, 4)
+    assert ids[2] == 7 and ids[0] == 9, ids  # the same object, and the bigger part of the split
+    assert sorted(ids[[1, 3]]) == [10, 11] and next_id == 12  # the smaller part and the new one
+
+
+def test_a_first_map_numbers_its_objects_from_zero() -> None:
+    ids, next_id = stable_ids(_MapState(), np.arange(10), np.array([0, 0, 1, 1, -1, 2, 2, 2, 1, 0]), 3)
+    assert ids.tolist() == [0, 1, 2] and next_id == 3
+
+
+def test_the_frame_kernel_sums_as_the_numpy_reduction_does() -> None:
+    """Within float64 rounding (the order of the additions differs from numpy's reduceat)."""
+    from ovsg.core.fusion import _pack, _reduce_by_key
+
+    rng = np.random.default_rng(5)
+    world, rgb = rng.uniform(-1, 1, (50000, 3)), rng.integers(0, 255, (50000, 3)).astype(np.uint8)
+    got = VoxelAccumulator(0.05, 0.1).reduce(world, rgb)
+    keys, sums, counts = _reduce_by_key(
+        _pack(np.floor(world / 0.05)),
+        np.concatenate([world, rgb.astype(np.float64)], axis=1),
+        np.ones(50000, np.int64),
+    )
+    assert np.array_equal(got.keys, keys) and np.array_equal(got.counts, counts)
+    np.testing.assert_allclose(got.sums, sums, rtol=1e-12, atol=1e-12)
+
+
+def test_the_backprojection_kernel_is_the_numpy_formula() -> None:
+    from ovsg.core.datasets.base import Frame, pinhole
+    from ovsg.core.fusion import backproject
+
+    rng = np.random.default_rng(7)
+    depth = rng.uniform(0.0, 5.0, (48, 64)).astype(np.float32)
+    depth[::7, ::5] = 0.0
+    depth[3, 4] = np.nan
+    color = rng.integers(0, 255, (96, 128, 3)).astype(np.uint8)  # another resolution, as ScanNet's
+    angle = 0.3
+    pose = np.eye(4)
+    pose[:3, :3] = [[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0], [0, 0, 1]]
+    pose[:3, 3] = [0.5, -1.0, 2.0]
+    frame = Frame(0, color, depth, pose, pinhole(120, 118, 64, 48), pinhole(60, 59, 32, 24))
+    world, rgb = backproject(frame, 3.3)
+
+    v, u = np.nonzero((depth > 0) & (depth <= 3.3) & np.isfinite(depth))
+    z = depth[v, u].astype(np.float64)
+    x, y = (u - 32) * z / 60, (v - 24) * z / 59
+    expected = np.stack([x, y, z], axis=1) @ pose[:3, :3].T + pose[:3, 3]
+    uc = np.clip(np.rint(x / z * 120 + 64).astype(np.int64), 0, 127)
+    vc = np.clip(np.rint(y / z * 118 + 48).astype(np.int64), 0, 95)
+    np.testing.assert_allclose(world, expected, rtol=0, atol=1e-12)
+    assert np.array_equal(rgb, color[vc, uc])
