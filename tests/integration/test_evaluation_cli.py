@@ -58,6 +58,7 @@ def ready_scene(tmp_path):
     store = LocalStore(tmp_path / "store")
     with EncoderService("probe-color") as probe:
         selection = SelectionService(store, probe)
+        store.put_scene(SceneRecord(id="evalscene", status=SceneStatus.running))
         selection.begin_scene("evalscene", [], [])
         crops = np.zeros((3, 64, 64, 3), np.uint8)
         crops[0], crops[1], crops[2] = (230, 20, 20), (20, 20, 230), (20, 20, 230)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from ovsg.common import artifacts
-from ovsg.common.schemas import SceneParams, SceneRecord
+from ovsg.common.schemas import SceneParams, SceneRecord, SceneStatus
 from ovsg.common.store import LocalStore
 from ovsg.encoder.service import EncoderService
 from ovsg.ingestion.pipeline import PipelineConfig, SceneCancelled, ScenePipeline
@@ -51,7 +51,7 @@ def test_resumed_scene_equals_an_uninterrupted_one(tmp_path: Path) -> None:
         selection = SelectionService(store, probe)
 
         def run(scene_id: str, encoder, cancel=None, resume=None):  # type: ignore[no-untyped-def]
-            store.put_scene(SceneRecord(id=scene_id))
+            store.put_scene(SceneRecord(id=scene_id, status=SceneStatus.running))  # as the worker does
             pipeline = ScenePipeline(store, encoder, selection, tmp_path / "scratch", 1 << 30, config)
             return pipeline.run(scene_id, archive, None, params, cancel=cancel, resume=resume)
 

@@ -69,6 +69,7 @@ class CountingEncoder:
 def write_ready_scene(store: Store, encoder, scene_id: str) -> None:  # type: ignore[no-untyped-def]
     """Object 1 seen as a red crop, object 2 as a blue one, labelled with the probe's defaults."""
     selection = SelectionService(store, encoder)
+    store.put_scene(SceneRecord(id=scene_id, status=SceneStatus.running))
     selection.begin_scene(scene_id, [], [])
     crops = np.zeros((2, 64, 64, 3), np.uint8)
     crops[0], crops[1] = RED, BLUE
@@ -104,6 +105,7 @@ def test_selection_resolves_registered_lists_and_embeds_them_once(store, probe, 
     store.create_prompt_list("furniture", FURNITURE)
     encoder = CountingEncoder(probe)
     selection = SelectionService(store, encoder)
+    store.put_scene(SceneRecord(id=scene_id, status=SceneStatus.running))
     selection.begin_scene(scene_id, ["@furniture", "gray"], ["@furniture"])
     assert encoder.texts == 4 + 3
     selection.begin_scene(scene_id, ["@furniture", "gray"], ["@furniture"])  # the same texts: cached

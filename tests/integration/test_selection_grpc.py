@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from ovsg.common import artifacts
-from ovsg.common.errors import Conflict, InvalidInput
+from ovsg.common.errors import Conflict, InvalidInput, NotFound
 from ovsg.common.grpc_util import check_health, to_matrix
 from ovsg.common.interfaces import ObjectGeometry, ViewRef
+from ovsg.common.schemas import SceneRecord, SceneStatus
 from ovsg.common.selection_client import SERVICE_NAME, SelectionClient
 from ovsg.common.store import LocalStore
 from ovsg.encoder.service import EncoderService
@@ -30,6 +31,8 @@ def probe():
 @pytest.fixture
 def served(tmp_path, probe):
     store = LocalStore(tmp_path)
+    for scene_id in ("grpc-scene", "s1", "dropped"):  # as their ingestion jobs leave them
+        store.put_scene(SceneRecord(id=scene_id, status=SceneStatus.running))
     server = create_server(SelectionService(store, probe), "127.0.0.1:0").start()
     with SelectionClient(f"127.0.0.1:{server.port}", timeout_s=10) as client:
         yield client, store, server.port
@@ -102,3 +105,23 @@ def test_drop_scene_over_grpc(served, probe):
     with pytest.raises(Conflict):
         client.finalize_scene("dropped", [geometry(1)])
     assert store.list_artifacts("dropped") == []
+
+
+def test_a_forged_finalize_cannot_replace_a_ready_scene(served, probe):
+    """The attack of issue 10: BeginScene + FinalizeScene with one fake object for a ready scene's
+    id. Refused (FAILED_PRECONDITION), the scene keeps its objects and its version."""
+    client, store, _ = served
+    client.begin_scene("grpc-scene", [], [])
+    views = [ViewRef(7, 0, (0, 0, 8, 8)), ViewRef(8, 1, (0, 0, 8, 8))]
+    client.add_views("grpc-scene", views, probe.encode_images(np.concatenate([solid((255, 0, 0), 2)])))
+    client.finalize_scene("grpc-scene", [geometry(7), geometry(8)])
+    store.update_scene("grpc-scene", status=SceneStatus.ready)
+    before = store.get_artifact("grpc-scene", artifacts.OBJECTS), store.require_scene("grpc-scene")
+    client.begin_scene("grpc-scene", [], [])
+    client.add_views("grpc-scene", views[:1], probe.encode_images(solid((0, 0, 255))))
+    with pytest.raises(Conflict, match="is ready, not running"):
+        client.finalize_scene("grpc-scene", [geometry(1)])
+    client.begin_scene("never-uploaded", [], [])
+    with pytest.raises(NotFound, match="does not exist"):
+        client.finalize_scene("never-uploaded", [geometry(1)])
+    assert (store.get_artifact("grpc-scene", artifacts.OBJECTS), store.require_scene("grpc-scene")) == before

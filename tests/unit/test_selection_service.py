@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 
 from ovsg.common import artifacts
-from ovsg.common.errors import Conflict, InvalidInput
+from ovsg.common.errors import Conflict, InvalidInput, NotFound
 from ovsg.common.interfaces import ObjectGeometry, ViewRef
 from ovsg.common.prompts import PROBE_LABEL_PROMPTS
+from ovsg.common.schemas import SceneRecord, SceneStatus
 from ovsg.common.store import LocalStore, RedisStore, Store
 from ovsg.encoder.service import EncoderService
 from ovsg.selection.service import SelectionService
@@ -66,6 +67,7 @@ def store(request, tmp_path, scene_id):
     s: Store = (
         LocalStore(tmp_path) if request.param == "local" else RedisStore(request.getfixturevalue("redis_url"))
     )
+    s.put_scene(SceneRecord(id=scene_id, status=SceneStatus.running))  # as its ingestion job leaves it
     yield s
     s.delete_scene(scene_id)
     s.close()
@@ -123,6 +125,36 @@ def test_unknown_or_finished_scene_is_a_conflict(service, probe, scene_id):
     assert service.drop_scene(scene_id) and not service.drop_scene(scene_id)
     with pytest.raises(Conflict):
         service.finalize_scene(scene_id, [])
+
+
+@pytest.mark.parametrize("status", [SceneStatus.ready, SceneStatus.failed, SceneStatus.queued])
+def test_finalize_writes_only_a_running_scene(service, store, probe, scene_id, status):
+    """A finalize for a scene its job is not running (ready, failed, queued) or for an unknown one
+    is refused, and what the scene had stays."""
+    original = artifacts.encode_objects([])
+    store.put_artifacts(scene_id, {artifacts.OBJECTS: original})
+    store.update_scene(scene_id, status=status)
+    version = store.require_scene(scene_id).updated_at
+    service.begin_scene(scene_id, [], [])
+    service.add_views(scene_id, [view(1, 0)], probe.encode_images(crop("red")[None]))
+    with pytest.raises(Conflict, match=f"is {status.value}, not running"):
+        service.finalize_scene(scene_id, [geometry(1)])
+    assert store.get_artifact(scene_id, artifacts.OBJECTS) == original
+    assert store.get_artifact(scene_id, artifacts.FEATURES) is None
+    assert store.require_scene(scene_id).updated_at == version
+    unknown = scene_id + "-unknown"
+    service.begin_scene(unknown, [], [])
+    with pytest.raises(NotFound, match="does not exist"):
+        service.finalize_scene(unknown, [geometry(1)])
+    assert store.list_artifacts(unknown) == []
+
+
+def test_every_artifact_write_moves_the_version_caches_key_on(store, scene_id):
+    versions = [store.require_scene(scene_id).updated_at]
+    for _ in range(3):
+        store.put_artifacts(scene_id, {artifacts.OBJECTS: b"[]"})
+        versions.append(store.require_scene(scene_id).updated_at)
+    assert versions == sorted(set(versions))  # strictly increasing, even within one clock tick
 
 
 def test_begin_scene_again_forgets_earlier_views(service, probe, scene_id):

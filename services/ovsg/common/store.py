@@ -22,8 +22,8 @@ from typing import Any
 import redis
 
 from . import keys
-from .errors import NotFound
-from .schemas import SceneRecord
+from .errors import Conflict, NotFound
+from .schemas import SceneRecord, SceneStatus
 
 log = logging.getLogger(__name__)
 
@@ -79,15 +79,21 @@ class Store(abc.ABC):
         rec = self.require_scene(scene_id)
         data = rec.model_dump()
         data.update(fields)
-        data["updated_at"] = time.time()
+        data["updated_at"] = next_version(rec.updated_at)
         new = SceneRecord.model_validate(data)
         self.put_scene(new)
         return new
 
     # --- artifacts -----------------------------------------------------------------------------
     @abc.abstractmethod
-    def put_artifacts(self, scene_id: str, artifacts: dict[str, bytes]) -> None:
-        """Write several artifacts at once (atomically in Redis)."""
+    def put_artifacts(
+        self, scene_id: str, artifacts: dict[str, bytes], *, expect: SceneStatus | None = None
+    ) -> None:
+        """Write several artifacts at once (atomically in Redis) and move the record's
+        ``updated_at`` on, which is what every cache of the scene keys on (query replicas that
+        missed the change feed see the new version). With ``expect``, the write is refused unless
+        the record exists and has that status (checked atomically with the write): a finalize for
+        a ready or unknown scene must not replace its objects."""
 
     @abc.abstractmethod
     def get_artifact(self, scene_id: str, name: str) -> bytes | None: ...
@@ -128,6 +134,29 @@ class Store(abc.ABC):
 
     def close(self) -> None:  # noqa: B027 - optional hook
         pass
+
+
+def next_version(previous: float) -> float:
+    """A record's next ``updated_at``: now, but always after ``previous`` (clocks of different
+    hosts disagree, and caches compare versions for equality)."""
+    return max(time.time(), previous + 1e-6)
+
+
+def bumped(record: SceneRecord) -> SceneRecord:
+    return record.model_copy(update={"updated_at": next_version(record.updated_at)})
+
+
+def check_expected(scene_id: str, record: SceneRecord | None, expect: SceneStatus | None) -> None:
+    """Refuse a write that expects the scene in status ``expect`` (None: any, or none)."""
+    if expect is None:
+        return
+    if record is None:
+        raise NotFound(f"scene {scene_id!r} does not exist: refusing to write its artifacts")
+    if record.status is not expect:
+        raise Conflict(
+            f"scene {scene_id!r} is {record.status.value}, not {expect.value}: "
+            "refusing to write its artifacts"
+        )
 
 
 class RedisChangeFeed(ChangeFeed):
@@ -214,13 +243,27 @@ class RedisStore(Store):
         raws = self.r.mget([keys.scene_record(i) for i in ids])
         return [SceneRecord.model_validate_json(raw) for raw in raws if raw]
 
-    def put_artifacts(self, scene_id: str, artifacts: dict[str, bytes]) -> None:
-        pipe = self.r.pipeline(transaction=True)
-        for name, data in artifacts.items():
-            pipe.set(keys.scene_artifact(scene_id, name), data)
-            pipe.sadd(keys.scene_artifact_index(scene_id), name)
-        pipe.publish(keys.SCENE_CHANGES, scene_id)
-        pipe.execute()
+    def put_artifacts(
+        self, scene_id: str, artifacts: dict[str, bytes], *, expect: SceneStatus | None = None
+    ) -> None:
+        record_key = keys.scene_record(scene_id)
+        names = {name: keys.scene_artifact(scene_id, name) for name in artifacts}
+
+        def write(pipe: Any) -> None:
+            # WATCH (redis-py's transaction()): the record checked here is the one the write
+            # replaces; a concurrent change of it makes EXEC fail and this run again.
+            raw = pipe.get(record_key)
+            record = SceneRecord.model_validate_json(raw) if raw else None
+            check_expected(scene_id, record, expect)
+            pipe.multi()
+            for name, data in artifacts.items():
+                pipe.set(names[name], data)
+                pipe.sadd(keys.scene_artifact_index(scene_id), name)
+            if record is not None:
+                pipe.set(record_key, bumped(record).model_dump_json())
+            pipe.publish(keys.SCENE_CHANGES, scene_id)
+
+        self.r.transaction(write, record_key)
 
     def get_artifact(self, scene_id: str, name: str) -> bytes | None:
         return self.r.get(keys.scene_artifact(scene_id, name))
@@ -312,10 +355,17 @@ class LocalStore(Store):
     def _artifact_path(self, scene_id: str, name: str) -> Path:
         return self._scene_dir(scene_id) / "artifacts" / keys.check_artifact_name(name)
 
-    def put_artifacts(self, scene_id: str, artifacts: dict[str, bytes]) -> None:
+    def put_artifacts(
+        self, scene_id: str, artifacts: dict[str, bytes], *, expect: SceneStatus | None = None
+    ) -> None:
+        paths = {name: self._artifact_path(scene_id, name) for name in artifacts}
         with self._lock:
+            record = self.get_scene(scene_id)
+            check_expected(scene_id, record, expect)
             for name, data in artifacts.items():
-                self._write_atomic(self._artifact_path(scene_id, name), data)
+                self._write_atomic(paths[name], data)
+            if record is not None:
+                self.put_scene(bumped(record))
         self._feed.notify(scene_id)
 
     def get_artifact(self, scene_id: str, name: str) -> bytes | None:

@@ -20,7 +20,7 @@ import numpy as np
 from ..common import artifacts
 from ..common.interfaces import EncoderAPI, SelectedView, SelectionAPI, ViewRef
 from ..common.prompts import default_entropy_prompts, default_label_prompts
-from ..common.schemas import ResumePoint, SceneParams, Stage
+from ..common.schemas import ResumePoint, SceneParams, SceneStatus, Stage
 from ..common.store import Store
 from ..core import stages
 from ..core.archive import extract_archive
@@ -172,7 +172,7 @@ class ScenePipeline:
             thumbs[artifacts.POINTCLOUD] = artifacts.encode_ply(cloud.points, cloud.colors, seg.labels)
             graph = stages.scene_graph(dataset, plan, cloud.points, seg.labels)
             thumbs[artifacts.GRAPH] = artifacts.encode_graph(graph)
-            self.store.put_artifacts(scene_id, thumbs)
+            self.store.put_artifacts(scene_id, thumbs, expect=SceneStatus.running)
             stats.update(
                 n_objects=len(geometry),
                 n_edges=len(graph.edges),

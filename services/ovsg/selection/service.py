@@ -23,7 +23,7 @@ from ..common.prompts import (
     prompt_text,
     resolve_prompts,
 )
-from ..common.schemas import BestView, ObjectNode
+from ..common.schemas import BestView, ObjectNode, SceneStatus
 from ..common.store import Store
 from ..core.entropy import cosine, l2_normalise, view_stats
 from ..core.strategies import DEFAULT_STRATEGY, ObjectSelection, SceneAccumulator, ViewBatch
@@ -172,6 +172,9 @@ class SelectionService:
                     artifacts.OBJECTS: artifacts.encode_objects(nodes),
                     artifacts.FEATURES: artifacts.encode_matrix(features.astype(np.float32)),
                 },
+                # Only the scene's ingestion job writes its objects: never a ready, failed or
+                # unknown scene (a stray or forged FinalizeScene would replace a scene's objects).
+                expect=SceneStatus.running,
             )
             scene.closed = True
         self._forget(scene_id, scene)
