@@ -16,6 +16,7 @@ from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
+from .common.auth import KeyRing
 from .common.encoder_client import EncoderClient
 from .common.grpc_util import GrpcServer, ServerOptions, grpc_address
 from .common.interfaces import EncoderAPI, SelectionAPI
@@ -73,7 +74,19 @@ def encoder_client(settings: Settings) -> EncoderClient:
         timeout_s=settings.grpc_timeout_s,
         crops_per_request=settings.encode_batch,
         max_in_flight=settings.encode_in_flight,
+        token=settings.internal_token,
     )
+
+
+def warn_if_open(settings: Settings, role: str) -> None:
+    """An internal gRPC port without a token answers anyone who can reach it: say so loudly."""
+    if not settings.internal_token:
+        log.warning(
+            "!!! OVSG_INTERNAL_TOKEN is not set: the %s gRPC port on %s accepts calls from anyone who "
+            "can reach it (forged FinalizeScene, free encoder time). Set the same token on every service.",
+            role,
+            settings.host,
+        )
 
 
 def server_options(settings: Settings) -> ServerOptions:
@@ -85,7 +98,9 @@ def server_options(settings: Settings) -> ServerOptions:
 
 
 def selection_client(settings: Settings) -> SelectionClient:
-    return SelectionClient(settings.selection_addr, timeout_s=settings.grpc_timeout_s)
+    return SelectionClient(
+        settings.selection_addr, timeout_s=settings.grpc_timeout_s, token=settings.internal_token
+    )
 
 
 def selection_service(settings: Settings, store: Store, encoder: EncoderAPI) -> SelectionService:
@@ -179,7 +194,8 @@ def build_encoder(settings: Settings) -> EncoderProcess:
     proc.service = encoder_service(settings)
     proc.closers.append(proc.service.close)
     address = grpc_address(settings.host, settings.encoder_port)
-    proc.server = create_server(proc.service, address, server_options(settings))
+    warn_if_open(settings, "encoder")
+    proc.server = create_server(proc.service, address, server_options(settings), settings.internal_token)
     return proc
 
 
@@ -199,7 +215,8 @@ def build_selection(settings: Settings) -> SelectionProcess:
     proc.closers.append(encoder.close)
     service = selection_service(settings, store, encoder)
     address = grpc_address(settings.host, settings.selection_port)
-    proc.server = create_server(service, address, server_options(settings))
+    warn_if_open(settings, "selection")
+    proc.server = create_server(service, address, server_options(settings), settings.internal_token)
     return proc
 
 
@@ -241,8 +258,11 @@ def build_query(settings: Settings) -> QueryProcess:
     encoder = encoder_client(settings)
     proc.closers += [store.close, jobs.close, encoder.close]
     shared = searcher(settings, store, encoder)
+    keys = KeyRing.load(settings.api_keys, settings.api_keys_file)
+    if not keys.enabled:
+        log.warning("OVSG_API_KEYS is not set: REST and gRPC Query answer anyone, as one tenant")
     grpc_server = create_server(
-        shared, grpc_address(settings.host, settings.grpc_port), server_options(settings)
+        shared, grpc_address(settings.host, settings.grpc_port), server_options(settings), keys
     )
     proc.grpc = grpc_server
 

@@ -14,6 +14,10 @@ from ovsg_client import OvsgClient
 from tests.conftest import TEST_REDIS_URL, free_port
 from tests.procs import ServiceProcess
 
+# As a deployment runs it: internal gRPC behind the service token, the public API behind a key.
+INTERNAL_TOKEN = "e2e-internal-token"
+API_KEY = "e2e-key"
+
 
 @dataclass
 class Cluster:
@@ -21,6 +25,8 @@ class Cluster:
     grpc_address: str
     encoders: list[ServiceProcess]
     encoder_metrics: list[str]
+    selection_address: str
+    encoder_addresses: list[str]
 
     def images_encoded(self) -> list[float]:
         """Per replica: crops its model has encoded (the Prometheus counter)."""
@@ -48,6 +54,8 @@ def running_cluster(tmp: Path, model: str, n_encoders: int):
         "OVSG_DATA_DIR": str(tmp / "data"),
         "OVSG_ENCODER_ADDR": "ipv4:" + ",".join(f"127.0.0.1:{p}" for p in enc_ports),
         "OVSG_SELECTION_ADDR": f"127.0.0.1:{sel_port}",
+        "OVSG_INTERNAL_TOKEN": INTERNAL_TOKEN,
+        "OVSG_API_KEYS": f"e2e:{API_KEY}",
     }
     procs: list[ServiceProcess] = []
     try:
@@ -68,10 +76,12 @@ def running_cluster(tmp: Path, model: str, n_encoders: int):
         procs.append(ServiceProcess("query", query_args, tmp, env).start())
         procs[-1].wait_http(f"http://127.0.0.1:{http_port}/readyz")
         yield Cluster(
-            client=OvsgClient(f"http://127.0.0.1:{http_port}", timeout=120),
+            client=OvsgClient(f"http://127.0.0.1:{http_port}", api_key=API_KEY, timeout=120),
             grpc_address=f"127.0.0.1:{grpc_port}",
             encoders=encoders,
             encoder_metrics=[f"http://127.0.0.1:{m}/metrics" for m in enc_metrics],
+            selection_address=f"127.0.0.1:{sel_port}",
+            encoder_addresses=[f"127.0.0.1:{p}" for p in enc_ports],
         )
     finally:
         for p in reversed(procs):

@@ -57,7 +57,7 @@ def test_graph_json_loads_with_the_documented_snippet(api: Harness, tmp_path: Pa
     assert list(ns["nodes"]) == [o["id"] for o in objects]
     assert ns["graph"]["edges"] == api.http.get(f"/v1/scenes/{scene_id}/graph").json()["edges"]
     assert ns["graph"]["params"]["voxel_size"] == 0.02 and "contact_m" in ns["graph"]["relation_params"]
-    stored = api.app.state.query.searcher.cache.get(scene_id).features
+    stored = api.app.state.query.searcher.cache.get(scene_id, None).features
     assert ns["features"].shape == stored.shape
     assert np.allclose(ns["features"], stored, atol=1e-3)  # float16
     assert "ball on table" in capsys.readouterr().out

@@ -12,6 +12,7 @@ from ovsg.common.schemas import ObjectNode, SceneRecord, SceneStatus
 from ovsg.common.store import LocalStore
 from ovsg.encoder.probe import ProbeColorModel
 from ovsg.query.scene_cache import SceneCache
+from ovsg.query.scope import Caller
 from ovsg.query.search import best_labels, build_searcher, rank
 
 
@@ -61,55 +62,55 @@ def store(tmp_path) -> LocalStore:
 def test_cache_keeps_a_scene_until_the_store_announces_a_change(store: LocalStore) -> None:
     put_ready_scene(store, "a", unit_rows([1, 0], [0, 1]))
     cache = SceneCache(store)
-    first = cache.get("a")
-    assert cache.get("a") is first  # served from memory
+    first = cache.get("a", None)
+    assert cache.get("a", None) is first  # served from memory
     store.put_artifacts("a", {artifacts.FEATURES: artifacts.encode_matrix(unit_rows([0, 1], [1, 0]))})
-    again = cache.get("a")  # any write of the scene drops it
+    again = cache.get("a", None)  # any write of the scene drops it
     assert again is not first and again.features[0].tolist() == [0.0, 1.0]
     assert len(cache) == 1
     store.delete_scene("a")
     assert len(cache) == 0
     with pytest.raises(NotFound):
-        cache.get("a")
+        cache.get("a", None)
 
 
 def test_without_a_live_feed_the_cache_checks_the_record_per_lookup(store: LocalStore) -> None:
     put_ready_scene(store, "a", unit_rows([1, 0], [0, 1]))
     cache = SceneCache(store)
     store.changes().live = False  # e.g. Redis reconnecting: no promise that changes arrive
-    first = cache.get("a")
+    first = cache.get("a", None)
     cache.invalidate = lambda scene_id: None  # type: ignore[method-assign]  # changes get lost
     store.update_scene("a", stats={"v": 2})
-    again = cache.get("a")
+    again = cache.get("a", None)
     assert again is not first and again.record.stats == {"v": 2}
-    assert cache.get("a") is again  # same record: still served from memory
+    assert cache.get("a", None) is again  # same record: still served from memory
 
 
 def test_cache_evicts_the_least_recently_used_scene(store: LocalStore) -> None:
     for scene_id in "abc":
         put_ready_scene(store, scene_id, unit_rows([1, 0]))
     cache = SceneCache(store, max_scenes=2)
-    a = cache.get("a")
-    cache.get("b")
-    assert cache.get("a") is a  # a is now the most recent
-    cache.get("c")  # evicts b
-    assert len(cache) == 2 and cache.get("a") is a
+    a = cache.get("a", None)
+    cache.get("b", None)
+    assert cache.get("a", None) is a  # a is now the most recent
+    cache.get("c", None)  # evicts b
+    assert len(cache) == 2 and cache.get("a", None) is a
 
 
 def test_cache_refuses_scenes_that_are_not_ready_or_broken(store: LocalStore) -> None:
     cache = SceneCache(store)
     with pytest.raises(NotFound):
-        cache.get("missing")
+        cache.get("missing", None)
     store.put_scene(SceneRecord(id="q"))
     with pytest.raises(Conflict, match="queued"):
-        cache.get("q")
+        cache.get("q", None)
     store.update_scene("q", status=SceneStatus.ready)  # ready, but no artifacts: a server-side fault
     with pytest.raises(OvsgError, match="artifact objects.json is missing") as err:
-        cache.get("q")
+        cache.get("q", None)
     assert err.value.http_status == 500
     put_ready_scene(store, "m", unit_rows([1, 0], [0, 1]), ids=[5])
     with pytest.raises(OvsgError, match="does not match 1 objects"):
-        cache.get("m")
+        cache.get("m", None)
 
 
 def test_the_edge_limits_refuse_bad_queries() -> None:
@@ -124,16 +125,17 @@ def test_searcher_ranks_and_labels_with_the_encoder(store: LocalStore) -> None:
     model = ProbeColorModel()
     put_ready_scene(store, "s", model.encode_texts(["green", "red", "blue"]), ids=[10, 20, 30])
     searcher = build_searcher(store, model)
-    hits = searcher.search("s", "something red", top_k=2)
+    hits = searcher.search("s", "something red", 2, caller=Caller())
     assert [h.object.id for h in hits] == [20, 10] and hits[0].score == pytest.approx(1.0)
-    labels = searcher.label("s", ["@probe"])
+    labels = searcher.label("s", ["@probe"], caller=Caller())
     assert {oid: label for oid, (label, _) in labels.items()} == {10: "green", 20: "red", 30: "blue"}
     assert [score for _, score in labels.values()] == pytest.approx([1.0, 1.0, 1.0])
     with pytest.raises(InvalidInput):
-        searcher.label("s", ["  ", ""])
+        searcher.label("s", ["  ", ""], caller=Caller())
 
     put_ready_scene(store, "empty", np.zeros((0, 8), np.float32))
-    assert searcher.search("empty", "red") == [] and searcher.label("empty", ["red"]) == {}
+    assert searcher.search("empty", "red", 5, caller=Caller()) == []
+    assert searcher.label("empty", ["red"], caller=Caller()) == {}
     put_ready_scene(store, "other-model", unit_rows([1, 0, 0, 0]))
     with pytest.raises(Conflict, match="4-d features but the encoder gives 8-d"):
-        searcher.search("other-model", "red")
+        searcher.search("other-model", "red", 5, caller=Caller())

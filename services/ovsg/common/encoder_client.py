@@ -33,14 +33,16 @@ class EncoderClient:
         crops_per_request: int = 32,
         max_in_flight: int = 4,
         wait_for_ready: bool = True,
+        token: str | None = None,
     ):
+        """``token``: the internal service token the server requires (OVSG_INTERNAL_TOKEN)."""
         self.target = target
         self._timeout_s = timeout_s
         self._crops_per_request = crops_per_request
         self._max_in_flight = max_in_flight
         # Wait (within the deadline) for a replica to come up instead of failing at once.
         self._wait_for_ready = wait_for_ready
-        self._channel = grpc_util.make_channel(self.target)
+        self._channel = grpc_util.make_channel(self.target, token)
         self._stub = encoder_pb2_grpc.EncoderStub(self._channel)
         self._info: ModelInfo | None = None
         self._info_lock = threading.Lock()

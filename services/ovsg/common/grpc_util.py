@@ -3,6 +3,7 @@ check, drain on SIGTERM), ndarray <-> Matrix conversion and the OvsgError -> sta
 
 from __future__ import annotations
 
+import collections
 import functools
 import json
 import logging
@@ -18,6 +19,7 @@ import numpy as np
 from grpc_health.v1 import health, health_pb2, health_pb2_grpc
 
 from ..v1 import common_pb2
+from .auth import INTERNAL_TOKEN_METADATA, check_token, metadata_value
 from .errors import GRPC_ERROR_KEY, InvalidInput, OvsgError
 
 log = logging.getLogger(__name__)
@@ -58,8 +60,93 @@ CHANNEL_OPTIONS = [
 ]
 
 
-def make_channel(target: str) -> grpc.Channel:
-    return grpc.insecure_channel(target, options=CHANNEL_OPTIONS)
+def make_channel(
+    target: str, token: str | None = None, extra_options: Sequence[tuple[str, Any]] = ()
+) -> grpc.Channel:
+    """A channel to ``target``; with ``token``, every call carries it as the internal service token."""
+    channel = grpc.insecure_channel(target, options=[*CHANNEL_OPTIONS, *extra_options])
+    if token is None:
+        return channel
+    return grpc.intercept_channel(channel, _TokenSender(token))
+
+
+class _TokenSender(grpc.UnaryUnaryClientInterceptor, grpc.UnaryStreamClientInterceptor):
+    """Adds the internal service token to every call's metadata (ovsg's RPCs are all unary
+    requests; the health Watch is unary-stream)."""
+
+    def __init__(self, token: str):
+        self._entry = (INTERNAL_TOKEN_METADATA, token)
+
+    def _with_token(self, details: grpc.ClientCallDetails) -> grpc.ClientCallDetails:
+        return _CallDetails(
+            details.method,
+            details.timeout,
+            [*(details.metadata or ()), self._entry],
+            details.credentials,
+            getattr(details, "wait_for_ready", None),
+            getattr(details, "compression", None),
+        )
+
+    def intercept_unary_unary(self, continuation, client_call_details, request):
+        return continuation(self._with_token(client_call_details), request)
+
+    def intercept_unary_stream(self, continuation, client_call_details, request):
+        return continuation(self._with_token(client_call_details), request)
+
+
+class _CallDetails(
+    collections.namedtuple(
+        "_CallDetails", ("method", "timeout", "metadata", "credentials", "wait_for_ready", "compression")
+    ),
+    grpc.ClientCallDetails,
+):
+    """grpc.ClientCallDetails is an interface without a constructor; gRPC's own examples build it
+    from a namedtuple like this."""
+
+
+# Checks a call's invocation metadata; raises the OvsgError to answer (Unauthorized) to refuse it.
+MetadataCheck = Callable[[Sequence[tuple[str, Any]]], None]
+_HEALTH_PREFIX = "/grpc.health.v1.Health/"
+
+
+class AuthInterceptor(grpc.ServerInterceptor):
+    """Refuses every call but the health check (probes carry no credentials) that ``check``
+    rejects, with the error's status code, message and ovsg-error code, before its handler runs."""
+
+    def __init__(self, check: MetadataCheck):
+        self._check = check
+
+    def intercept_service(self, continuation, handler_call_details):
+        if handler_call_details.method.startswith(_HEALTH_PREFIX):
+            return continuation(handler_call_details)
+        try:
+            self._check(handler_call_details.invocation_metadata or ())
+        except OvsgError as error:
+            handler = continuation(handler_call_details)
+            if handler is None:  # an unknown method: gRPC answers UNIMPLEMENTED
+                return None
+            return _refusing_handler(handler, error)
+        return continuation(handler_call_details)
+
+
+def _refusing_handler(handler: grpc.RpcMethodHandler, error: OvsgError) -> grpc.RpcMethodHandler:
+    def refuse(request: Any, context: grpc.ServicerContext) -> Any:
+        _abort(context, error)
+
+    if handler.request_streaming:
+        return grpc.stream_stream_rpc_method_handler(refuse)
+    if handler.response_streaming:
+        return grpc.unary_stream_rpc_method_handler(refuse)
+    return grpc.unary_unary_rpc_method_handler(refuse)
+
+
+def token_check(token: str) -> MetadataCheck:
+    """The check of the internal services: the call carries ``token``."""
+
+    def check(metadata: Sequence[tuple[str, Any]]) -> None:
+        check_token(metadata_value(metadata, INTERNAL_TOKEN_METADATA), token)
+
+    return check
 
 
 @dataclass(frozen=True)
@@ -133,9 +220,11 @@ def build_server(
     name: str,
     max_workers: int = 8,
     options: ServerOptions | None = None,
+    auth: MetadataCheck | None = None,
 ) -> GrpcServer:
     """A server (not started) bound to ``address`` ("host:0" picks a free port) with every service
-    in ``services`` and the health check SERVING for each of them."""
+    in ``services`` and the health check SERVING for each of them; with ``auth``, every other call
+    must pass that check (:class:`AuthInterceptor`)."""
     options = options or ServerOptions()
     channel_args: list[tuple[str, int]] = [
         ("grpc.max_send_message_length", MAX_MESSAGE_BYTES),
@@ -149,6 +238,7 @@ def build_server(
     server = grpc.server(
         futures.ThreadPoolExecutor(max_workers=max_workers, thread_name_prefix=f"grpc-{name}"),
         options=channel_args,
+        interceptors=[AuthInterceptor(auth)] if auth is not None else None,
     )
     for binding in services:
         binding.add_to_server(binding.servicer, server)

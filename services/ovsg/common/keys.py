@@ -14,9 +14,12 @@ PREFIX = "ovsg"
 SCENES_INDEX = f"{PREFIX}:scenes"  # sorted set: scene id -> created_at
 JOBS_STREAM = f"{PREFIX}:jobs"
 JOBS_GROUP = "ingestion"
-PROMPT_LISTS = f"{PREFIX}:prompt-lists"  # hash: registered prompt list name -> JSON array of labels
+PROMPT_LISTS = f"{PREFIX}:prompt-lists"  # hash: the default tenant's prompt list name -> JSON labels
 SCENE_CHANGES = f"{PREFIX}:scene-changes"  # pub/sub channel: the id of every scene written or deleted
 
+DEFAULT_TENANT = "default"  # the tenant of bare API keys, and of every caller when no keys are set
+
+_TENANT = re.compile(r"^[a-z0-9][a-z0-9_-]{0,63}$")
 _SCENE_ID = re.compile(r"^[a-z0-9][a-z0-9_-]{0,63}$")
 _ARTIFACT = re.compile(r"^[A-Za-z0-9_.-]+(/[A-Za-z0-9_.-]+)?$")
 _PROMPT_LIST_NAME = re.compile(r"^[a-z0-9][a-z0-9_.-]{0,63}$")
@@ -26,6 +29,13 @@ def check_scene_id(scene_id: str) -> str:
     if not _SCENE_ID.match(scene_id):
         raise InvalidInput(f"invalid scene id {scene_id!r}: lower-case letters, digits, '-' and '_' only")
     return scene_id
+
+
+def check_tenant(tenant: str) -> str:
+    """A tenant name (the part of an OVSG_API_KEYS entry before ':'); also a folder name."""
+    if not _TENANT.match(tenant):
+        raise InvalidInput(f"invalid tenant {tenant!r}: up to 64 lower-case letters, digits, '-' and '_'")
+    return tenant
 
 
 def check_artifact_name(name: str) -> str:
@@ -53,6 +63,12 @@ def scene_artifact(scene_id: str, name: str) -> str:
 
 def scene_artifact_index(scene_id: str) -> str:
     return f"{PREFIX}:scene:{{{check_scene_id(scene_id)}}}:artifacts"
+
+
+def prompt_lists(tenant: str) -> str:
+    """Hash: a tenant's registered prompt list name -> JSON array of labels (the default tenant
+    keeps the key lists had before tenants existed)."""
+    return PROMPT_LISTS if tenant == DEFAULT_TENANT else f"{PROMPT_LISTS}:{check_tenant(tenant)}"
 
 
 def text_embedding_cache(model: str) -> str:

@@ -8,6 +8,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from .keys import DEFAULT_TENANT
 from .limits import MAX_LABELS, MAX_TEXT_CHARS
 
 
@@ -71,6 +72,7 @@ class SceneRecord(BaseModel):
 
     id: str
     name: str = ""
+    tenant: str = Field(DEFAULT_TENANT, description="The tenant whose API key uploaded the scene.")
     status: SceneStatus = SceneStatus.queued
     stage: Stage | None = None
     progress: float = 0.0

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..v1 import selection_pb2, selection_pb2_grpc
 from .errors import InvalidInput, from_grpc_error
-from .grpc_util import CHANNEL_OPTIONS, MAX_MESSAGE_BYTES, to_matrix
+from .grpc_util import MAX_MESSAGE_BYTES, make_channel, to_matrix
 from .interfaces import ObjectGeometry, SelectedView, ViewRef
 
 SERVICE_NAME = selection_pb2.DESCRIPTOR.services_by_name["Selection"].full_name
@@ -92,10 +92,11 @@ class SelectionClient:
     scene's calls spread over several replicas would find the scene "not begun").
     """
 
-    def __init__(self, target: str, timeout_s: float = 60.0) -> None:
+    def __init__(self, target: str, timeout_s: float = 60.0, token: str | None = None) -> None:
+        """``token``: the internal service token the server requires (OVSG_INTERNAL_TOKEN)."""
         self.target = target
         self.timeout_s = timeout_s
-        self._channel = grpc.insecure_channel(target, options=[*CHANNEL_OPTIONS, *_RETRY_BUFFER_OPTIONS])
+        self._channel = make_channel(target, token, _RETRY_BUFFER_OPTIONS)
         self._stub = selection_pb2_grpc.SelectionStub(self._channel)
 
     def _call(self, method: Callable[..., Any], request: Any) -> Any:

@@ -50,7 +50,21 @@ class Settings(BaseSettings):
     metrics_port: int | None = Field(
         None, ge=0, le=65535, description="Prometheus /metrics port of `ovsg encoder` (unset: off)."
     )
-    api_keys: str = Field("", description="Comma-separated API keys the REST API accepts; empty: no auth.")
+    api_keys: str = Field(
+        "",
+        description="API keys REST and gRPC Query accept, comma-separated entries tenant:key (a bare "
+        "key belongs to the tenant 'default'); empty (and no api_keys_file): no auth.",
+    )
+    api_keys_file: Path | None = Field(
+        None, description="More API key entries, one per line (a mounted Secret); '#' starts a comment."
+    )
+    internal_token: str | None = Field(
+        None,
+        description="Service token the internal gRPC services (encoder, selection) require and their "
+        "clients send (unset: they answer anyone who reaches them, with a warning at start).",
+    )
+    public_metrics: bool = Field(True, description="Serve /metrics on the REST port (off: 404).")
+    public_docs: bool = Field(True, description="Serve /docs, /redoc and /openapi.json (off: 404).")
     max_upload_mb: int = Field(2048, ge=1, description="Uploads larger than this are refused with 413.")
     max_unpack_ratio: int = Field(
         4, ge=1, description="An archive may unpack to at most this multiple of max_upload_mb (bombs)."
@@ -131,10 +145,6 @@ class Settings(BaseSettings):
     def max_unpacked_bytes(self) -> int:
         """What an uploaded archive may unpack to."""
         return self.max_upload_mb * self.max_unpack_ratio << 20
-
-    @property
-    def api_key_set(self) -> frozenset[str]:
-        return frozenset(k.strip() for k in self.api_keys.split(",") if k.strip())
 
 
 @lru_cache(maxsize=1)

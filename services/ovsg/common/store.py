@@ -23,6 +23,7 @@ import redis
 
 from . import keys
 from .errors import Conflict, NotFound
+from .keys import DEFAULT_TENANT
 from .schemas import SceneRecord, SceneStatus
 
 log = logging.getLogger(__name__)
@@ -109,21 +110,25 @@ class Store(abc.ABC):
     def delete_scene(self, scene_id: str) -> bool:
         """Remove everything of a scene; False when it did not exist."""
 
-    # --- registered prompt lists (not per scene) --------------------------------------------
+    # --- registered prompt lists (per tenant, not per scene) -----------------------------------
     @abc.abstractmethod
-    def create_prompt_list(self, name: str, labels: list[str]) -> bool:
-        """Store a new list; False (and nothing written) when ``name`` is already taken."""
+    def create_prompt_list(self, name: str, labels: list[str], tenant: str = DEFAULT_TENANT) -> bool:
+        """Store a new list of ``tenant``; False (and nothing written) when ``name`` is taken."""
 
     @abc.abstractmethod
-    def get_prompt_list(self, name: str) -> list[str] | None: ...
+    def get_prompt_list(self, name: str, tenant: str = DEFAULT_TENANT) -> list[str] | None: ...
 
     @abc.abstractmethod
-    def list_prompt_lists(self) -> list[str]:
-        """Names of the registered lists, sorted."""
+    def list_prompt_lists(self, tenant: str = DEFAULT_TENANT) -> list[str]:
+        """Names of the tenant's registered lists, sorted."""
 
     @abc.abstractmethod
-    def delete_prompt_list(self, name: str) -> bool:
-        """False when there was no such list."""
+    def delete_prompt_list(self, name: str, tenant: str = DEFAULT_TENANT) -> bool:
+        """False when the tenant had no such list."""
+
+    def prompt_lookup(self, tenant: str) -> Callable[[str], list[str] | None]:
+        """``get_prompt_list`` of one tenant (what '@name' in a scene's params resolves against)."""
+        return lambda name: self.get_prompt_list(name, tenant)
 
     @abc.abstractmethod
     def changes(self) -> ChangeFeed:
@@ -290,18 +295,19 @@ class RedisStore(Store):
         pipe.execute()
         return existed
 
-    def create_prompt_list(self, name: str, labels: list[str]) -> bool:
-        return bool(self.r.hsetnx(keys.PROMPT_LISTS, keys.check_prompt_list_name(name), json.dumps(labels)))
+    def create_prompt_list(self, name: str, labels: list[str], tenant: str = DEFAULT_TENANT) -> bool:
+        field = keys.check_prompt_list_name(name)
+        return bool(self.r.hsetnx(keys.prompt_lists(tenant), field, json.dumps(labels)))
 
-    def get_prompt_list(self, name: str) -> list[str] | None:
-        raw = self.r.hget(keys.PROMPT_LISTS, keys.check_prompt_list_name(name))
+    def get_prompt_list(self, name: str, tenant: str = DEFAULT_TENANT) -> list[str] | None:
+        raw = self.r.hget(keys.prompt_lists(tenant), keys.check_prompt_list_name(name))
         return json.loads(raw) if raw is not None else None
 
-    def list_prompt_lists(self) -> list[str]:
-        return sorted(n.decode() for n in self.r.hkeys(keys.PROMPT_LISTS))
+    def list_prompt_lists(self, tenant: str = DEFAULT_TENANT) -> list[str]:
+        return sorted(n.decode() for n in self.r.hkeys(keys.prompt_lists(tenant)))
 
-    def delete_prompt_list(self, name: str) -> bool:
-        return bool(self.r.hdel(keys.PROMPT_LISTS, keys.check_prompt_list_name(name)))
+    def delete_prompt_list(self, name: str, tenant: str = DEFAULT_TENANT) -> bool:
+        return bool(self.r.hdel(keys.prompt_lists(tenant), keys.check_prompt_list_name(name)))
 
 
 class LocalStore(Store):
@@ -395,11 +401,16 @@ class LocalStore(Store):
         self._feed.notify(scene_id)
         return existed
 
-    def _prompt_list_path(self, name: str) -> Path:
-        return self.root / "prompt-lists" / f"{keys.check_prompt_list_name(name)}.json"
+    def _prompt_list_dir(self, tenant: str) -> Path:
+        # The default tenant keeps the folder lists had before tenants existed.
+        base = self.root / "prompt-lists"
+        return base if tenant == DEFAULT_TENANT else base / "tenants" / keys.check_tenant(tenant)
 
-    def create_prompt_list(self, name: str, labels: list[str]) -> bool:
-        path = self._prompt_list_path(name)
+    def _prompt_list_path(self, name: str, tenant: str) -> Path:
+        return self._prompt_list_dir(tenant) / f"{keys.check_prompt_list_name(name)}.json"
+
+    def create_prompt_list(self, name: str, labels: list[str], tenant: str = DEFAULT_TENANT) -> bool:
+        path = self._prompt_list_path(name, tenant)
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
         with os.fdopen(fd, "wb") as f:
@@ -412,19 +423,19 @@ class LocalStore(Store):
         finally:
             os.unlink(tmp)
 
-    def get_prompt_list(self, name: str) -> list[str] | None:
+    def get_prompt_list(self, name: str, tenant: str = DEFAULT_TENANT) -> list[str] | None:
         try:
-            return json.loads(self._prompt_list_path(name).read_bytes())
+            return json.loads(self._prompt_list_path(name, tenant).read_bytes())
         except FileNotFoundError:
             return None
 
-    def list_prompt_lists(self) -> list[str]:
-        base = self.root / "prompt-lists"
+    def list_prompt_lists(self, tenant: str = DEFAULT_TENANT) -> list[str]:
+        base = self._prompt_list_dir(tenant)
         return sorted(p.stem for p in base.glob("*.json")) if base.exists() else []
 
-    def delete_prompt_list(self, name: str) -> bool:
+    def delete_prompt_list(self, name: str, tenant: str = DEFAULT_TENANT) -> bool:
         try:
-            self._prompt_list_path(name).unlink()
+            self._prompt_list_path(name, tenant).unlink()
             return True
         except FileNotFoundError:
             return False

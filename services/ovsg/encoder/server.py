@@ -71,8 +71,13 @@ def binding(service: EncoderService) -> grpc_util.ServiceBinding:
 
 
 def create_server(
-    service: EncoderService, address: str, options: grpc_util.ServerOptions | None = None
+    service: EncoderService,
+    address: str,
+    options: grpc_util.ServerOptions | None = None,
+    token: str | None = None,
 ) -> grpc_util.GrpcServer:
-    """The encoder server (not started) on ``address`` ("host:0" picks a free port)."""
+    """The encoder server (not started) on ``address`` ("host:0" picks a free port); with ``token``
+    every call but the health check must carry it (OVSG_INTERNAL_TOKEN)."""
     name = f"encoder {service.info().name}"
-    return grpc_util.build_server(address, [binding(service)], name, HANDLER_THREADS, options)
+    auth = grpc_util.token_check(token) if token else None
+    return grpc_util.build_server(address, [binding(service)], name, HANDLER_THREADS, options, auth)

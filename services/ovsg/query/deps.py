@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import hmac
 from dataclasses import dataclass
 from typing import Annotated
 
-from fastapi import Depends, Header, Request
+from fastapi import Depends, Request, Security
+from fastapi.security import APIKeyHeader
 
-from ..common.errors import Unauthorized
+from ..common.auth import API_KEY_HEADER, KeyRing
 from ..common.interfaces import EncoderAPI
 from ..common.jobs import JobQueue
 from ..common.settings import Settings
@@ -24,6 +24,7 @@ class QueryContext:
     encoder: EncoderAPI
     settings: Settings
     searcher: Searcher
+    keys: KeyRing
 
 
 # Dependencies are `async def`: they never block, and a sync one costs a threadpool hop per request.
@@ -37,25 +38,22 @@ async def get_context(request: Request) -> QueryContext:
 
 Context = Annotated[QueryContext, Depends(get_context)]
 
+# Declares the scheme in the OpenAPI document; the check itself is KeyRing.tenant (401 on a wrong
+# or missing key when keys are set), so that REST and gRPC answer alike.
+api_key_header = APIKeyHeader(
+    name=API_KEY_HEADER,
+    auto_error=False,
+    description="One of OVSG_API_KEYS (or OVSG_API_KEYS_FILE); its tenant scopes what the call sees.",
+)
 
-async def get_caller(
-    x_api_key: Annotated[str | None, Header(description="One of OVSG_API_KEYS")] = None,
-) -> Caller:
-    return Caller(api_key=x_api_key)
+
+def caller_of(request: Request) -> Caller:
+    """The caller of a request, for handlers that skip dependency injection (the hot query path)."""
+    return Caller(context_of(request).keys.tenant(request.headers.get(API_KEY_HEADER)))
+
+
+async def get_caller(request: Request, key: Annotated[str | None, Security(api_key_header)]) -> Caller:
+    return Caller(context_of(request).keys.tenant(key))
 
 
 CallerDep = Annotated[Caller, Depends(get_caller)]
-
-
-async def require_api_key(
-    ctx: Context, x_api_key: Annotated[str | None, Header(description="One of OVSG_API_KEYS")] = None
-) -> None:
-    """No-op unless OVSG_API_KEYS is set; then the X-API-Key header must hold one of them."""
-    keys = ctx.settings.api_key_set
-    if not keys:
-        return
-    # compare_digest against every key, so the answer's timing says nothing about a key.
-    sent = (x_api_key or "").encode()
-    matches = [hmac.compare_digest(sent, key.encode()) for key in keys]
-    if not any(matches):
-        raise Unauthorized("missing or wrong X-API-Key header")

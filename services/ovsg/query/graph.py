@@ -20,9 +20,9 @@ class SceneGraph:
         return self.scene.objects
 
 
-def load_graph(cache: SceneCache, scene_id: str) -> SceneGraph:
-    """The graph of a ready scene; Conflict for a scene ingested before graphs existed."""
-    scene = cache.get(scene_id)
+def load_graph(cache: SceneCache, scene_id: str, tenant: str) -> SceneGraph:
+    """The graph of ``tenant``'s ready scene; Conflict for a scene ingested before graphs existed."""
+    scene = cache.get(scene_id, tenant)
     data = cache.store.get_artifact(scene_id, artifacts.GRAPH)
     if data is None:
         raise Conflict(f"scene {scene_id!r} was built without a graph; upload it again to get one")

@@ -20,6 +20,7 @@ from ..common.errors import Conflict, InvalidInput
 from ..common.schemas import ObjectNode
 from .graph import load_graph
 from .scene_cache import LoadedScene
+from .scope import Caller
 from .search import Hit, Searcher
 
 # Anchors: the best matches of the relation's text, at most this many, each within this share of
@@ -48,11 +49,17 @@ def _scores(scene: LoadedScene, embedding: np.ndarray) -> np.ndarray:
 
 
 def related_search(
-    searcher: Searcher, scene_id: str, text: str, relation: str, anchor_text: str, top_k: int
+    searcher: Searcher,
+    scene_id: str,
+    text: str,
+    relation: str,
+    anchor_text: str,
+    top_k: int,
+    caller: Caller,
 ) -> list[RelatedHit]:
     """Objects matching ``text`` that are ``relation`` of an anchor, best ``text`` score first.
     The texts and ``top_k`` were checked at the edge (common.limits)."""
-    graph = load_graph(searcher.cache, scene_id)
+    graph = load_graph(searcher.cache, scene_id, caller.tenant)
     scene = graph.scene
     if not scene.objects:
         return []
@@ -94,9 +101,9 @@ def _anchors(anchor_scores: np.ndarray) -> set[int]:
     return {int(r) for r in order if anchor_scores[r] >= ANCHOR_SCORE_SHARE * best}
 
 
-def image_search(searcher: Searcher, scene_id: str, image: bytes, top_k: int) -> list[Hit]:
+def image_search(searcher: Searcher, scene_id: str, image: bytes, top_k: int, caller: Caller) -> list[Hit]:
     """The scene's objects ranked by cosine with the image's embedding (``top_k`` checked at the edge)."""
-    scene = searcher.cache.get(scene_id)
+    scene = searcher.cache.get(scene_id, caller.tenant)
     pixels = model_input(image, searcher.encoder.info().input_size)
     if not scene.objects:
         return []

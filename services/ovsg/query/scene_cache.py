@@ -14,6 +14,7 @@ from ..common.errors import Conflict, NotFound, OvsgError
 from ..common.schemas import ObjectNode, SceneRecord, SceneStatus
 from ..common.store import Store
 from .metrics import SCENE_CACHE, SCENE_CHANGES
+from .scope import check_visible
 
 _HITS, _CHECKED, _LOADED = (SCENE_CACHE.labels(result) for result in ("hit", "checked", "loaded"))
 
@@ -28,9 +29,10 @@ class LoadedScene:
     object_json: list[str] = field(repr=False, default_factory=list)
 
 
-def require_ready(store: Store, scene_id: str) -> SceneRecord:
-    """The scene's record; NotFound if unknown, Conflict naming the status unless it is ready."""
-    record = store.require_scene(scene_id)
+def require_ready(store: Store, scene_id: str, tenant: str | None) -> SceneRecord:
+    """The scene's record; NotFound if unknown or not ``tenant``'s (None: any tenant's), Conflict
+    naming the status unless it is ready."""
+    record = check_visible(store.get_scene(scene_id), scene_id, tenant)
     if record.status is not SceneStatus.ready:
         raise Conflict(f"scene {scene_id!r} is {record.status.value}, not ready")
     return record
@@ -56,22 +58,25 @@ class SceneCache:
         self._feed = store.changes()
         self._feed.add_listener(self._on_change)
 
-    def peek(self, scene_id: str) -> LoadedScene | None:
-        """The scene if memory answers for it (the feed is live and it is cached), else None."""
+    def peek(self, scene_id: str, tenant: str | None) -> LoadedScene | None:
+        """The scene if memory answers for it (the feed is live and it is cached) and it is
+        ``tenant``'s (None: any tenant's), else None."""
         if not self._feed.live:
             return None
         with self._lock:
             entry = self._entries.get(scene_id)
-            if entry is not None:
-                self._entries.move_to_end(scene_id)
-                _HITS.inc()
+            if entry is None or (tenant is not None and entry.record.tenant != tenant):
+                return None
+            self._entries.move_to_end(scene_id)
+            _HITS.inc()
             return entry
 
-    def get(self, scene_id: str) -> LoadedScene:
-        entry = self.peek(scene_id)
+    def get(self, scene_id: str, tenant: str | None) -> LoadedScene:
+        """The ready scene; NotFound if unknown or not ``tenant``'s (None: any tenant's)."""
+        entry = self.peek(scene_id, tenant)
         if entry is not None:
             return entry
-        record = require_ready(self.store, scene_id)
+        record = require_ready(self.store, scene_id, tenant)
         with self._lock:
             entry = self._entries.get(scene_id)
             if entry is not None and entry.record.updated_at == record.updated_at:

@@ -33,6 +33,8 @@ class SceneIndex:
         self.store = store
         self._dim = dim
         self._index: VectorIndex | None = None
+        # tenant -> its ready scenes (a scene's tenant never changes), rebuilt at every sync
+        self._by_tenant: dict[str, frozenset[str]] = {}
         self._lock = threading.Lock()  # one sync at a time
         self._stale = True
         self._feed = store.changes()
@@ -55,6 +57,14 @@ class SceneIndex:
 
         threading.Thread(target=build, name="ovsg-scene-index", daemon=True).start()
 
+    def scenes_of(self, tenant: str) -> frozenset[str] | None:
+        """The ready scenes of ``tenant`` as of the last sync; None when they are all the ready
+        scenes (one tenant: no filter to apply)."""
+        by_tenant = self._by_tenant
+        if set(by_tenant) <= {tenant}:
+            return None
+        return by_tenant.get(tenant, frozenset())
+
     def current(self) -> VectorIndex | None:
         """The index with every ready scene of the store in it (None while no scene has features)."""
         if self._stale or not self._feed.live:
@@ -65,7 +75,12 @@ class SceneIndex:
         return self._index
 
     def _sync(self) -> None:
-        ready = {r.id: r.updated_at for r in self.store.list_scenes() if r.status is SceneStatus.ready}
+        records = [r for r in self.store.list_scenes() if r.status is SceneStatus.ready]
+        ready = {r.id: r.updated_at for r in records}
+        by_tenant: dict[str, set[str]] = {}
+        for r in records:
+            by_tenant.setdefault(r.tenant, set()).add(r.id)
+        self._by_tenant = {tenant: frozenset(ids) for tenant, ids in by_tenant.items()}
         indexed = self._index.versions() if self._index is not None else {}
         for scene_id, version in indexed.items():
             if ready.get(scene_id) != version:

@@ -105,14 +105,14 @@ class Searcher:
         self.cache.invalidate(scene_id)
         self.index.mark_stale()
 
-    def search(self, scene_id: str, text: str, top_k: int = DEFAULT_TOP_K) -> list[Hit]:
+    def search(self, scene_id: str, text: str, top_k: int, *, caller: Caller) -> list[Hit]:
         """``text`` and ``top_k`` were checked at the edge (common.limits)."""
-        return self._rank(self.cache.get(scene_id), self._texts.embed(text), top_k)
+        return self._rank(self.cache.get(scene_id, caller.tenant), self._texts.embed(text), top_k)
 
-    def search_in_memory(self, scene_id: str, text: str, top_k: int = DEFAULT_TOP_K) -> list[Hit] | None:
+    def search_in_memory(self, scene_id: str, text: str, top_k: int, *, caller: Caller) -> list[Hit] | None:
         """:meth:`search` if the scene and the text's embedding are in memory (no I/O, so an event
         loop may call it), else None."""
-        scene, embedding = self.cache.peek(scene_id), self._texts.peek(text)
+        scene, embedding = self.cache.peek(scene_id, caller.tenant), self._texts.peek(text)
         if scene is None or embedding is None:
             return None
         return self._rank(scene, embedding, top_k)
@@ -158,7 +158,7 @@ class Searcher:
         hits = []
         for f in found:
             try:
-                scene = self.cache.get(f.scene_id)
+                scene = self.cache.get(f.scene_id, None)  # the index filtered by tenant
             except (NotFound, Conflict):  # deleted or re-ingesting since
                 return None
             if scene.record.updated_at != f.version:
@@ -170,7 +170,7 @@ class Searcher:
         self, caller: Caller, requested: Sequence[str] | None, indexed: dict[str, float]
     ) -> Set[str] | None:
         """The scene filter of a cross-scene query (None: no filter, every indexed scene)."""
-        allowed = caller_scenes(caller)
+        allowed = caller_scenes(caller, self.index)
         if requested is None:
             return allowed
         chosen = frozenset(keys.check_scene_id(s) for s in requested)
@@ -178,16 +178,17 @@ class Searcher:
             if allowed is not None and scene_id not in allowed:
                 raise NotFound(f"scene {scene_id!r} does not exist")
             if scene_id not in indexed:
-                require_ready(self.cache.store, scene_id)  # NotFound / Conflict naming the status
+                require_ready(self.cache.store, scene_id, caller.tenant)  # NotFound / Conflict
                 raise Conflict(f"scene {scene_id!r} has features of another dimension; re-ingest it")
         return chosen
 
-    def label(self, scene_id: str, labels: Sequence[str]) -> dict[int, tuple[str, float]]:
+    def label(self, scene_id: str, labels: Sequence[str], *, caller: Caller) -> dict[int, tuple[str, float]]:
         """object id -> (label, cosine) of the best of ``labels`` ('@name' lists are expanded,
-        built-in or registered in the store)."""
+        built-in or the caller's tenant's registered ones)."""
         # '@name' entries expand only here, so the expanded list is checked here.
-        candidates = check_labels(resolve_prompts(labels, self.cache.store.get_prompt_list))
-        scene = self.cache.get(scene_id)
+        lookup = self.cache.store.prompt_lookup(caller.tenant)
+        candidates = check_labels(resolve_prompts(labels, lookup))
+        scene = self.cache.get(scene_id, caller.tenant)
         if not scene.objects:
             return {}
         embeddings = np.asarray(

@@ -54,28 +54,33 @@ def default_name(filename: str) -> str:
     return name
 
 
-def check_prompt_lists_exist(store: Store, params: SceneParams) -> None:
-    """Refuse at upload, not minutes later at encoding, a scene that names an unknown '@list'."""
+def check_prompt_lists_exist(store: Store, params: SceneParams, tenant: str) -> None:
+    """Refuse at upload, not minutes later at encoding, a scene that names an unknown '@list' (of
+    the uploader's tenant: selection resolves the names against the scene's tenant's lists)."""
     for field in ("entropy_prompts", "label_prompts"):
         value = getattr(params, field)
         if value:
             try:
-                resolve_prompts(value, store.get_prompt_list)
+                resolve_prompts(value, store.prompt_lookup(tenant))
             except InvalidInput as e:
                 raise InvalidInput(f"params.{field}: {e.message}") from e
 
 
-def register_upload(store: Store, jobs: JobQueue, scene_id: str, path: Path, form: UploadForm) -> SceneRecord:
-    """Record the scene as queued and put its job on the bus; nothing is left behind on failure."""
+def register_upload(
+    store: Store, jobs: JobQueue, scene_id: str, path: Path, form: UploadForm, tenant: str
+) -> SceneRecord:
+    """Record the scene as queued (``tenant``'s) and put its job on the bus; nothing is left behind
+    on failure."""
     try:
         record = SceneRecord(
             id=scene_id,
+            tenant=tenant,
             name=(form.fields.get("name") or "").strip() or default_name(form.filename),
             format=parse_format(form.fields.get("format")),
             params=parse_params(form.fields.get("params")),
             stats={"upload_bytes": form.size},
         )
-        check_prompt_lists_exist(store, record.params)
+        check_prompt_lists_exist(store, record.params, tenant)
         store.put_scene(record)
         try:
             jobs.submit(IngestJob(scene_id=scene_id, upload_path=str(path)))

@@ -13,6 +13,7 @@ from ..common.grpc_util import (
     build_server,
     from_matrix,
     map_errors,
+    token_check,
 )
 from ..common.selection_client import (
     SERVICE_NAME,
@@ -65,7 +66,9 @@ def binding(service: SelectionService) -> ServiceBinding:
 
 
 def create_server(
-    service: SelectionService, address: str, options: ServerOptions | None = None
+    service: SelectionService, address: str, options: ServerOptions | None = None, token: str | None = None
 ) -> GrpcServer:
-    """The selection server (not started) on ``address``; port 0 picks a free port."""
-    return build_server(address, [binding(service)], "selection", options=options)
+    """The selection server (not started) on ``address``; port 0 picks a free port. With ``token``
+    every call but the health check must carry it (OVSG_INTERNAL_TOKEN)."""
+    auth = token_check(token) if token else None
+    return build_server(address, [binding(service)], "selection", options=options, auth=auth)

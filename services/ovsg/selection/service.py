@@ -15,6 +15,7 @@ import numpy as np
 from ..common import artifacts, keys
 from ..common.errors import Conflict, InvalidInput
 from ..common.interfaces import EncoderAPI, ObjectGeometry, SelectedView, ViewRef
+from ..common.keys import DEFAULT_TENANT
 from ..common.prompts import (
     DEFAULT_TEMPLATE,
     PromptListLookup,
@@ -95,8 +96,9 @@ class SelectionService:
         accumulator = SceneAccumulator(strategy)
         info = self.encoder.info()
         model = self.model_name or info.name
-        # '@name' entries may name lists registered in the store (POST /v1/prompt-lists).
-        lookup = self.store.get_prompt_list
+        # '@name' entries may name lists the scene's tenant registered (POST /v1/prompt-lists).
+        record = self.store.get_scene(scene_id)
+        lookup = self.store.prompt_lookup(record.tenant if record is not None else DEFAULT_TENANT)
         entropy_list = _prompt_list(entropy_prompts, default_entropy_prompts(model), "entropy", lookup)
         label_list = _prompt_list(label_prompts, default_label_prompts(model), "label", lookup)
         scene = _Scene(

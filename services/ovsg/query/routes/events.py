@@ -19,7 +19,8 @@ from starlette.concurrency import run_in_threadpool
 
 from ...common.schemas import SceneRecord, SceneStatus
 from ...common.store import Store
-from ..deps import Context
+from ..deps import CallerDep, Context
+from ..scope import require_scene
 
 router = APIRouter(prefix="/v1/scenes", tags=["scenes"])
 
@@ -58,10 +59,10 @@ async def scene_stream(store: Store, scene_id: str, request: Request) -> AsyncIt
     response_class=StreamingResponse,
     responses={200: {"content": {"text/event-stream": {}}}},
 )
-async def scene_events(scene_id: str, request: Request, ctx: Context) -> StreamingResponse:
+async def scene_events(scene_id: str, request: Request, ctx: Context, caller: CallerDep) -> StreamingResponse:
     """``event: scene`` with the record whenever it changes (the first at once), ending after the
     one that says ``ready`` or ``failed``; ``event: deleted`` if the scene goes away."""
-    await run_in_threadpool(ctx.store.require_scene, scene_id)  # 404 before the stream starts
+    await run_in_threadpool(require_scene, ctx.store, caller, scene_id)  # 404 before the stream starts
     return StreamingResponse(
         scene_stream(ctx.store, scene_id, request),
         media_type="text/event-stream",

@@ -8,7 +8,7 @@ from fastapi import APIRouter, Query, Response
 
 from ...common import artifacts
 from ...common.errors import NotFound
-from ..deps import Context
+from ..deps import CallerDep, Context
 from ..exports import MEDIA_TYPES, SUFFIXES, ExportFormat, export_json, export_npz, export_rrd
 from ..graph import load_graph
 
@@ -23,11 +23,12 @@ router = APIRouter(prefix="/v1/scenes", tags=["exports"])
 def export_scene(
     scene_id: str,
     ctx: Context,
+    caller: CallerDep,
     format: Annotated[ExportFormat, Query(description="json (graph.json), npz or rrd (rerun)")] = "json",
     features: Annotated[bool, Query(description="json only: add the features as base64 float16")] = False,
 ) -> Response:
     """Nodes, edges, parameters and model of a ready scene in one file (docs/exports.md)."""
-    graph = load_graph(ctx.searcher.cache, scene_id)
+    graph = load_graph(ctx.searcher.cache, scene_id, caller.tenant)
     if format == "json":
         data = export_json(graph, with_features=features)
     elif format == "npz":

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from ..deps import Context
+from ..deps import CallerDep, Context
 from ..graph import load_graph
 from ..models import GraphResponse
 
@@ -12,9 +12,9 @@ router = APIRouter(prefix="/v1/scenes", tags=["graph"])
 
 
 @router.get("/{scene_id}/graph", response_model=GraphResponse)
-def get_graph(scene_id: str, ctx: Context) -> GraphResponse:
+def get_graph(scene_id: str, ctx: Context, caller: CallerDep) -> GraphResponse:
     """Nodes (the object rows) and edges ``{source, target, relation, distance}`` of a ready scene."""
-    graph = load_graph(ctx.searcher.cache, scene_id)
+    graph = load_graph(ctx.searcher.cache, scene_id, caller.tenant)
     return GraphResponse(
         nodes=graph.nodes,
         edges=graph.edges.edges,

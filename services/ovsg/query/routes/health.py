@@ -1,4 +1,5 @@
-"""Liveness, readiness and Prometheus metrics (outside /v1: never behind the API key)."""
+"""Liveness, readiness and Prometheus metrics (outside /v1: never behind the API key; /metrics can
+be closed with ``public_metrics``)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ from ..deps import Context
 from ..metrics import metrics_response
 
 router = APIRouter(tags=["health"])
+metrics_router = APIRouter(tags=["health"])  # only with public_metrics
 
 
 @router.get("/healthz")
@@ -35,6 +37,6 @@ def readyz(ctx: Context) -> dict[str, object]:
     return {"status": "ready", "encoder": {"model": info.name, "dim": info.dim}}
 
 
-@router.get("/metrics", response_class=Response)
+@metrics_router.get("/metrics", response_class=Response)
 def metrics() -> Response:
     return metrics_response()

@@ -12,11 +12,12 @@ from ...common import artifacts
 from ...common.errors import NotFound
 from ...common.schemas import ObjectNode, SceneRecord
 from ...common.uploads import upload_path
-from ..deps import Context
+from ..deps import CallerDep, Context
 from ..intake import FILE_FIELD, receive_upload
 from ..metrics import UPLOAD_BYTES
 from ..models import UploadAccepted
 from ..scene_cache import require_ready
+from ..scope import require_scene
 from ..uploads import register_upload
 
 router = APIRouter(prefix="/v1/scenes", tags=["scenes"])
@@ -52,32 +53,37 @@ ObjectId = Annotated[int, Path(ge=0, description="Object id as listed by /object
 
 
 @router.post("", status_code=202, response_model=UploadAccepted, openapi_extra=_UPLOAD_BODY)
-async def upload_scene(request: Request, response: Response, ctx: Context) -> UploadAccepted:
+async def upload_scene(
+    request: Request, response: Response, ctx: Context, caller: CallerDep
+) -> UploadAccepted:
     """Stream an archive of a dataset folder to the uploads volume and queue its ingestion."""
     scene_id = uuid.uuid4().hex
     path = upload_path(ctx.settings.data_dir, scene_id).absolute()  # the worker may have another cwd
     form = await receive_upload(request, path, ctx.settings.max_upload_mb * 2**20)
-    record = await run_in_threadpool(register_upload, ctx.store, ctx.jobs, scene_id, path, form)
+    record = await run_in_threadpool(
+        register_upload, ctx.store, ctx.jobs, scene_id, path, form, caller.tenant
+    )
     UPLOAD_BYTES.inc(form.size)
     response.headers["Location"] = f"/v1/scenes/{scene_id}"
     return UploadAccepted(id=record.id, status=record.status)
 
 
 @router.get("", response_model=list[SceneRecord])
-def list_scenes(ctx: Context) -> list[SceneRecord]:
-    """Every scene, oldest first."""
-    return ctx.store.list_scenes()
+def list_scenes(ctx: Context, caller: CallerDep) -> list[SceneRecord]:
+    """The caller's tenant's scenes, oldest first."""
+    return [r for r in ctx.store.list_scenes() if r.tenant == caller.tenant]
 
 
 @router.get("/{scene_id}", response_model=SceneRecord)
-def get_scene(scene_id: str, ctx: Context) -> SceneRecord:
+def get_scene(scene_id: str, ctx: Context, caller: CallerDep) -> SceneRecord:
     """Status, stage and progress (0..1) while ingesting; stats when ready; error when failed."""
-    return ctx.store.require_scene(scene_id)
+    return require_scene(ctx.store, caller, scene_id)
 
 
 @router.delete("/{scene_id}", status_code=204)
-def delete_scene(scene_id: str, ctx: Context) -> Response:
+def delete_scene(scene_id: str, ctx: Context, caller: CallerDep) -> Response:
     """Remove the scene's record, artifacts and upload."""
+    require_scene(ctx.store, caller, scene_id)  # another tenant's scene: 404, nothing removed
     existed = ctx.store.delete_scene(scene_id)
     upload = upload_path(ctx.settings.data_dir, scene_id)
     upload_existed = upload.exists()
@@ -89,9 +95,9 @@ def delete_scene(scene_id: str, ctx: Context) -> Response:
 
 
 @router.get("/{scene_id}/objects", response_model=list[ObjectNode])
-def list_objects(scene_id: str, ctx: Context) -> list[ObjectNode]:
+def list_objects(scene_id: str, ctx: Context, caller: CallerDep) -> list[ObjectNode]:
     """The object nodes of a ready scene (409 while it is not ready)."""
-    return ctx.searcher.cache.get(scene_id).objects
+    return ctx.searcher.cache.get(scene_id, caller.tenant).objects
 
 
 @router.get(
@@ -99,9 +105,9 @@ def list_objects(scene_id: str, ctx: Context) -> list[ObjectNode]:
     response_class=Response,
     responses={200: {"content": {"image/jpeg": {}}}},
 )
-def get_thumbnail(scene_id: str, object_id: ObjectId, ctx: Context) -> Response:
+def get_thumbnail(scene_id: str, object_id: ObjectId, ctx: Context, caller: CallerDep) -> Response:
     """The crop of the object's selected (minimum-entropy) view."""
-    require_ready(ctx.store, scene_id)
+    require_ready(ctx.store, scene_id, caller.tenant)
     data = ctx.store.get_artifact(scene_id, artifacts.thumbnail(object_id))
     if data is None:
         raise NotFound(f"scene {scene_id!r} has no thumbnail for object {object_id}")
@@ -116,12 +122,13 @@ def get_thumbnail(scene_id: str, object_id: ObjectId, ctx: Context) -> Response:
 def get_pointcloud(
     scene_id: str,
     ctx: Context,
+    caller: CallerDep,
     max_points: Annotated[
         int | None, Query(ge=1000, description="Keep every k-th point so that at most this many remain.")
     ] = None,
 ) -> Response:
     """Binary PLY with x y z red green blue segment (the object id, -1 for unassigned points)."""
-    require_ready(ctx.store, scene_id)
+    require_ready(ctx.store, scene_id, caller.tenant)
     data = ctx.store.get_artifact(scene_id, artifacts.POINTCLOUD)
     if data is None:
         raise NotFound(f"scene {scene_id!r} has no point cloud")

@@ -8,6 +8,7 @@ The response models stay declared for the OpenAPI schema.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from typing import Any
 
@@ -17,7 +18,7 @@ from starlette.concurrency import run_in_threadpool
 
 from ...common.errors import InvalidInput
 from ...common.limits import check_top_k
-from ..deps import CallerDep, Context, context_of
+from ..deps import CallerDep, Context, caller_of, context_of
 from ..http_errors import describe_validation_errors
 from ..metrics import SEARCH_SECONDS
 from ..models import (
@@ -87,7 +88,11 @@ def results_response(hits: Sequence[Hit], with_scene: bool) -> Response:
     return Response('{"results":[' + ",".join(parts) + "]}", media_type="application/json")
 
 
-@router.post("/scenes/{scene_id}/query", response_model=QueryResponse, openapi_extra=_QUERY_BODY)
+# The key is read by caller_of, not a dependency: declared here so the scheme shows on this path too.
+_QUERY_OPENAPI = {**_QUERY_BODY, "security": [{"APIKeyHeader": []}]}
+
+
+@router.post("/scenes/{scene_id}/query", response_model=QueryResponse, openapi_extra=_QUERY_OPENAPI)
 async def query_scene(scene_id: str, request: Request) -> Response:
     """The top_k objects by cosine of their feature and the query's embedding, best first.
 
@@ -96,10 +101,11 @@ async def query_scene(scene_id: str, request: Request) -> Response:
     Multipart with an ``image`` file (and ``top_k``): an image query.
     """
     ctx = context_of(request)  # not a dependency: solving one cost ~15 % of a query
+    caller = caller_of(request)
     if request.headers.get("content-type", "").startswith("multipart/form-data"):
         image, top_k = await _image_form(request)
         with _REST_SEARCH.time():
-            image_hits = await run_in_threadpool(image_search, ctx.searcher, scene_id, image, top_k)
+            image_hits = await run_in_threadpool(image_search, ctx.searcher, scene_id, image, top_k, caller)
         return results_response(image_hits, with_scene=False)
     # Parsed here, not by FastAPI, because the same path takes multipart; pydantic's JSON
     # validation is what FastAPI would run.
@@ -108,7 +114,14 @@ async def query_scene(scene_id: str, request: Request) -> Response:
         relation = body.relation
         with _REST_SEARCH.time():
             related = await run_in_threadpool(
-                related_search, ctx.searcher, scene_id, body.text, relation.type, relation.text, body.top_k
+                related_search,
+                ctx.searcher,
+                scene_id,
+                body.text,
+                relation.type,
+                relation.text,
+                body.top_k,
+                caller,
             )
         answer = QueryResponse(results=[_related(hit, relation.type) for hit in related])
         return Response(answer.model_dump_json(), media_type="application/json")
@@ -117,9 +130,11 @@ async def query_scene(scene_id: str, request: Request) -> Response:
     # busy cores): a plain `def` handler (a threadpool hop per query) gave 0.33x the minimal app's
     # req/s for `ovsg query` and 0.39x for `ovsg serve`, this one 1.04x and 0.64x.
     with _REST_SEARCH.time():
-        hits = ctx.searcher.search_in_memory(scene_id, body.text, body.top_k)
+        hits = ctx.searcher.search_in_memory(scene_id, body.text, body.top_k, caller=caller)
         if hits is None:
-            hits = await run_in_threadpool(ctx.searcher.search, scene_id, body.text, body.top_k)
+            hits = await run_in_threadpool(
+                functools.partial(ctx.searcher.search, caller=caller), scene_id, body.text, body.top_k
+            )
     return results_response(hits, with_scene=False)
 
 
@@ -174,9 +189,11 @@ def query_scenes(body: QueryAllRequest, ctx: Context, caller: CallerDep) -> Resp
 
 
 @router.post("/scenes/{scene_id}/label", response_model=dict[str, LabelAssignment])
-def label_scene(scene_id: str, body: LabelRequest, ctx: Context) -> dict[str, LabelAssignment]:
+def label_scene(
+    scene_id: str, body: LabelRequest, ctx: Context, caller: CallerDep
+) -> dict[str, LabelAssignment]:
     """Each object's best label among ``labels`` (argmax cosine), keyed by object id."""
-    assignments = ctx.searcher.label(scene_id, body.labels)
+    assignments = ctx.searcher.label(scene_id, body.labels, caller=caller)
     return {
         str(oid): LabelAssignment(label=label, score=score) for oid, (label, score) in assignments.items()
     }
