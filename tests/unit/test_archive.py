@@ -284,3 +284,43 @@ def test_non_empty_dest_is_a_caller_error(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="not empty"):
         extract_archive(make_zip(tmp_path / "a.zip", SCENE), dest, LIMIT)
     assert (dest / "mine").read_text() == "keep"
+
+
+def compressed_tar_with_tail(path: Path, codec: str, members: dict[str, bytes], tail: int) -> Path:
+    """A valid tar followed, inside the same compressed stream, by ``tail`` zero bytes (the bomb of
+    issue 10: a scene and GiBs of zeros behind it, in a few MB)."""
+    import bz2
+    import gzip
+    import lzma
+
+    raw = make_tar(path.with_suffix(".raw"), members).read_bytes()
+    opener = {"gz": gzip.open, "bz2": bz2.open, "xz": lzma.open}[codec]
+    with opener(path, "wb") as out:
+        out.write(raw)
+        zeros = bytes(_MIB)
+        for _ in range(tail // _MIB):
+            out.write(zeros)
+    return path
+
+
+_MIB = 2**20
+
+
+@pytest.mark.parametrize("codec", ["gz", "bz2", "xz"])
+def test_zeros_after_the_last_member_count_against_the_limit(tmp_path: Path, codec: str) -> None:
+    archive = compressed_tar_with_tail(tmp_path / f"a.tar.{codec}", codec, SCENE, tail=64 * _MIB)
+    assert archive.stat().st_size < _MIB  # 64 MiB of zeros compress to almost nothing
+    with pytest.raises(TooLarge, match="unpacks to more than 10.0 MiB"):
+        extract_archive(archive, tmp_path / "out", LIMIT)
+    assert_nothing_left(tmp_path / "out")
+    # A short tail (a tape blocking factor's padding) within the limit is still fine.
+    short = compressed_tar_with_tail(tmp_path / f"b.tar.{codec}", codec, SCENE, tail=2 * _MIB)
+    assert tree(extract_archive(short, tmp_path / "ok", LIMIT)) == SCENE
+
+
+def test_skipped_members_count_against_the_limit(tmp_path: Path) -> None:
+    """macOS metadata is not extracted, but a compressed tar decompresses it to step over it."""
+    members = {**SCENE, "__MACOSX/._big": bytes(LIMIT)}
+    with pytest.raises(TooLarge):
+        extract_archive(make_tar(tmp_path / "a.tar.gz", members, "w:gz"), tmp_path / "out", LIMIT)
+    assert_nothing_left(tmp_path / "out")

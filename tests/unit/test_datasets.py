@@ -438,3 +438,23 @@ def test_stride_must_be_positive(tmp_path: Path) -> None:
     ds = open_dataset(write_7scenes(tmp_path / "seq"))
     with pytest.raises(InvalidInput, match="stride must be >= 1"):
         next(ds.frames(0))
+
+
+@pytest.mark.parametrize("depth16", [False, True], ids=["colour", "depth"])
+def test_oversized_frames_are_refused_from_their_header(tmp_path: Path, depth16: bool) -> None:
+    """A 13000x13000 frame (0.5 MB of PNG) is refused before decoding: peak memory stays flat."""
+    import resource
+
+    from ovsg.core.datasets.files import read_color, read_depth
+    from tests.bombs import png_bomb
+
+    bomb = png_bomb(tmp_path / "frame.png", 13000, 13000, depth16=depth16)
+    assert bomb.stat().st_size < 2 * 2**20
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    with pytest.raises(InvalidInput, match=r"frame.png is 13000x13000: more than 40 M pixels"):
+        if depth16:
+            read_depth(bomb, "frame.png", 1000.0)
+        else:
+            read_color(bomb, "frame.png")
+    grown_mb = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1024
+    assert grown_mb < 50, f"peak RSS grew by {grown_mb:.0f} MB"

@@ -16,6 +16,11 @@ MAX_TOP_K = 1000
 MAX_LABELS = 10_000  # labels of one /label call or prompt list, after '@name' expansion
 MAX_TEXTS_PER_REQUEST = 4096  # texts of one EncodeTexts call
 MAX_SCENES_PER_QUERY = 10_000  # scene ids named by one cross-scene query
+# Pixels of one decoded picture (a frame's colour or depth image, a query image), checked from the
+# file's header before anything is decoded: a 13000x13000 PNG of one colour is 2 MB on the wire and
+# 0.5 GB decoded. PIL's own bomb limit is 179 M pixels. 40 M covers every RGB-D camera (ScanNet++'s
+# DSLR is 24 M).
+MAX_IMAGE_PIXELS = 40_000_000
 
 
 def check_text(text: str, what: str = "text") -> str:
@@ -57,3 +62,11 @@ def check_texts(texts: Sequence[str]) -> list[str]:
     if any(len(t) > MAX_TEXT_CHARS for t in texts):
         raise InvalidInput(f"a text is longer than {MAX_TEXT_CHARS} characters")
     return list(texts)
+
+
+def check_image_size(width: int, height: int, what: str) -> None:
+    """Refuse a picture larger than MAX_IMAGE_PIXELS, from the dimensions its header declares."""
+    if width * height > MAX_IMAGE_PIXELS:
+        raise InvalidInput(
+            f"{what} is {width}x{height}: more than {MAX_IMAGE_PIXELS // 1_000_000} M pixels (the limit)"
+        )

@@ -3,8 +3,11 @@
 Every member is checked before anything is written: no absolute paths, drive letters or '..'
 components, only regular files and folders (no symlinks, hard links, devices, FIFOs), a bounded
 member count and a bounded declared size. Files are then copied in chunks while the bytes actually
-written are counted against the same bound. On any error nothing is left in the destination.
-macOS metadata (``__MACOSX/``, ``._*``, ``.DS_Store``) is skipped.
+written are counted against the same bound. Every decompressed byte counts: the declared size of
+members that are skipped (macOS metadata, which a compressed tar still decompresses to step over)
+and whatever follows the last tar member inside the compressed stream (a valid scene followed by
+GiBs of zeros), read and counted against what the members left of the bound. On any error nothing
+is left in the destination. macOS metadata (``__MACOSX/``, ``._*``, ``.DS_Store``) is skipped.
 """
 
 from __future__ import annotations
@@ -56,7 +59,7 @@ class _Reader(Protocol[_Ref]):
     def kind(self, ref: _Ref) -> str: ...
     def size(self, ref: _Ref) -> int: ...
     def open(self, ref: _Ref) -> IO[bytes]: ...
-    def finish(self) -> None: ...
+    def finish(self, budget: int, limit: int) -> None: ...
     def close(self) -> None: ...
 
 
@@ -87,8 +90,9 @@ class _ZipReader:
     def open(self, ref: zipfile.ZipInfo) -> IO[bytes]:
         return self._zip.open(ref)
 
-    def finish(self) -> None:
-        """Nothing left to check: zipfile verified each member's CRC while it was copied."""
+    def finish(self, budget: int, limit: int) -> None:
+        """Nothing left to check: zipfile verified each member's CRC while it was copied, and a zip
+        decompresses only the members it is asked for."""
 
     def close(self) -> None:
         self._zip.close()
@@ -130,17 +134,21 @@ class _TarReader:
         assert handle is not None  # only called for regular files
         return handle
 
-    def finish(self) -> None:
+    def finish(self, budget: int, limit: int) -> None:
         """Make sure the archive ended where tarfile stopped reading.
 
         tarfile ends its member list quietly at the first unreadable header after the first one, so a
         damaged archive would extract only in part. What follows the last member must be the zero
-        padding; reading it to the end also makes gzip/bz2/xz check their CRC.
+        padding; reading it to the end also makes gzip/bz2/xz check their CRC. Those bytes are
+        decompressed too, so they count against ``budget`` (what the members left of ``limit``).
         """
         stream = self._tar.fileobj
         assert stream is not None
         stream.seek(self._tar.offset)  # forward: extraction read up to the last member's data at most
         while chunk := stream.read(_CHUNK):
+            budget -= len(chunk)
+            if budget < 0:
+                raise _too_large(limit)
             if chunk.count(0) != len(chunk):
                 raise InvalidInput("archive is damaged: unreadable data after the last member")
 
@@ -197,11 +205,12 @@ def _collect(reader: _Reader[Any], max_members: int, max_unpacked_bytes: int) ->
         kind = reader.kind(ref)
         if kind not in ("file", "dir"):
             raise InvalidInput(f"archive member {name!r}: {kind}s are not allowed")
-        if path is None or _is_macos_junk(path):
-            continue
+        # Skipped members count too: stepping over one in a compressed tar decompresses it.
         declared += reader.size(ref) if kind == "file" else 0
         if declared > max_unpacked_bytes:
             raise _too_large(max_unpacked_bytes)
+        if path is None or _is_macos_junk(path):
+            continue
         kept.append(_Member(name, path, kind == "dir", ref))
     if not any(not m.is_dir for m in kept):
         raise InvalidInput("archive contains no files")
@@ -219,7 +228,8 @@ def _copy_bounded(src: IO[bytes], dst: IO[bytes], budget: int, limit: int) -> in
     return written
 
 
-def _write(reader: _Reader[Any], members: list[_Member], dest: Path, limit: int) -> None:
+def _write(reader: _Reader[Any], members: list[_Member], dest: Path, limit: int) -> int:
+    """Write every member; returns what is left of ``limit``."""
     root = os.path.realpath(dest)
     budget = limit
     for m in members:
@@ -240,6 +250,7 @@ def _write(reader: _Reader[Any], members: list[_Member], dest: Path, limit: int)
             if exc.errno == errno.ENAMETOOLONG:
                 raise InvalidInput(f"archive member {m.name!r}: name too long") from exc
             raise
+    return budget
 
 
 def _open_reader(archive: Path, dest: Path, max_members: int) -> _ZipReader | _TarReader:
@@ -292,8 +303,8 @@ def extract_archive(archive: Path, dest: Path, max_unpacked_bytes: int, max_memb
         reader = _open_reader(archive, dest, max_members)
         try:
             members = _collect(reader, max_members, max_unpacked_bytes)
-            _write(reader, members, dest, max_unpacked_bytes)
-            reader.finish()
+            left = _write(reader, members, dest, max_unpacked_bytes)
+            reader.finish(left, max_unpacked_bytes)
         finally:
             reader.close()
         return _dataset_root(dest)

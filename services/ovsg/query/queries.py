@@ -17,6 +17,7 @@ import numpy as np
 from PIL import Image, UnidentifiedImageError
 
 from ..common.errors import Conflict, InvalidInput
+from ..common.limits import check_image_size
 from ..common.schemas import ObjectNode
 from .graph import load_graph
 from .scene_cache import LoadedScene
@@ -27,7 +28,6 @@ from .search import Hit, Searcher
 # the best one's score (a "table" query should not anchor on the best-scoring wall).
 MAX_ANCHORS = 3
 ANCHOR_SCORE_SHARE = 0.8
-MAX_IMAGE_PIXELS = 40_000_000  # decoding bombs: PIL's own limit is 179 M pixels
 
 
 @dataclass(frozen=True)
@@ -120,8 +120,7 @@ def model_input(image: bytes, size: int) -> np.ndarray:
         raise InvalidInput("image is empty")
     try:
         with Image.open(io.BytesIO(image)) as img:
-            if img.width * img.height > MAX_IMAGE_PIXELS:
-                raise InvalidInput(f"image is {img.width}x{img.height}: more than {MAX_IMAGE_PIXELS} pixels")
+            check_image_size(img.width, img.height, "image")  # from the header, before decoding
             rgb = img.convert("RGB").resize((size, size), Image.Resampling.BILINEAR)
     except (UnidentifiedImageError, OSError, Image.DecompressionBombError) as e:
         raise InvalidInput(f"image is not a readable picture (JPEG, PNG, ...): {e}") from e

@@ -13,6 +13,7 @@ import numpy as np
 from PIL import Image, UnidentifiedImageError
 
 from ovsg.common.errors import InvalidInput
+from ovsg.common.limits import check_image_size
 
 # PIL modes a 16-bit single-channel PNG can open as (older Pillow versions use 32-bit "I").
 _DEPTH_MODES = ("I;16", "I;16B", "I;16L", "I")
@@ -31,10 +32,18 @@ def _open_image(path: Path, name: str) -> Image.Image:
     if not path.is_file():
         raise InvalidInput(f"{name}: missing")
     try:
-        image = Image.open(path)
-        image.load()
+        image = Image.open(path)  # reads the header only
     except (UnidentifiedImageError, OSError, ValueError, Image.DecompressionBombError) as exc:
         raise InvalidInput(f"{name}: cannot decode image ({exc})") from exc
+    try:
+        check_image_size(image.width, image.height, name)  # before a byte of pixels is decoded
+        image.load()
+    except (OSError, ValueError, Image.DecompressionBombError) as exc:
+        image.close()
+        raise InvalidInput(f"{name}: cannot decode image ({exc})") from exc
+    except BaseException:
+        image.close()
+        raise
     return image
 
 
