@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import re
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import httpx
@@ -27,6 +27,19 @@ class Cluster:
     encoder_metrics: list[str]
     selection_address: str
     encoder_addresses: list[str]
+    env: dict[str, str]
+    tmp: Path
+    procs: list[ServiceProcess] = field(default_factory=list)  # stopped, last first, at the end
+
+    def start_ingestion(self, consumer: str, wait: bool = True) -> ServiceProcess:
+        """One more ingestion worker, named ``consumer`` in the job group (and its log file)."""
+        port = free_port()
+        args = ["ingestion", "--health-port", str(port), "--consumer", consumer]
+        proc = ServiceProcess(consumer, args, self.tmp, self.env).start()
+        self.procs.append(proc)
+        if wait:
+            proc.wait_http(f"http://127.0.0.1:{port}/healthz")
+        return proc
 
     def images_encoded(self) -> list[float]:
         """Per replica: crops its model has encoded (the Prometheus counter)."""
@@ -44,20 +57,31 @@ def _encoder_args(port: int, metrics_port: int) -> list[str]:
 
 
 @contextmanager
-def running_cluster(tmp: Path, model: str, n_encoders: int):
+def running_cluster(
+    tmp: Path,
+    model: str,
+    n_encoders: int,
+    redis_url: str = TEST_REDIS_URL,
+    env_overrides: dict[str, str] | None = None,
+    ingestion: bool = True,
+):
+    """encoders, selection, one ingestion worker (unless ``ingestion`` is False: the test starts
+    its own with Cluster.start_ingestion) and query."""
     enc_ports = [free_port() for _ in range(n_encoders)]
     enc_metrics = [free_port() for _ in range(n_encoders)]
-    sel_port, http_port, grpc_port, ing_port = free_port(), free_port(), free_port(), free_port()
+    sel_port, http_port, grpc_port = free_port(), free_port(), free_port()
     env = {
-        "OVSG_REDIS_URL": TEST_REDIS_URL,
+        "OVSG_REDIS_URL": redis_url,
         "OVSG_MODEL": model,
         "OVSG_DATA_DIR": str(tmp / "data"),
         "OVSG_ENCODER_ADDR": "ipv4:" + ",".join(f"127.0.0.1:{p}" for p in enc_ports),
         "OVSG_SELECTION_ADDR": f"127.0.0.1:{sel_port}",
         "OVSG_INTERNAL_TOKEN": INTERNAL_TOKEN,
         "OVSG_API_KEYS": f"e2e:{API_KEY}",
+        **(env_overrides or {}),
     }
     procs: list[ServiceProcess] = []
+    cluster: Cluster | None = None
     try:
         encoders = [
             ServiceProcess(f"encoder{i}", _encoder_args(p, m), tmp, env).start()
@@ -68,21 +92,22 @@ def running_cluster(tmp: Path, model: str, n_encoders: int):
             proc.wait_grpc(f"127.0.0.1:{port}", timeout=180)
         procs.append(ServiceProcess("selection", ["selection", "--port", str(sel_port)], tmp, env).start())
         procs[-1].wait_grpc(f"127.0.0.1:{sel_port}")
-        procs.append(
-            ServiceProcess("ingestion", ["ingestion", "--health-port", str(ing_port)], tmp, env).start()
-        )
-        procs[-1].wait_http(f"http://127.0.0.1:{ing_port}/healthz")
         query_args = ["query", "--port", str(http_port), "--grpc-port", str(grpc_port)]
         procs.append(ServiceProcess("query", query_args, tmp, env).start())
         procs[-1].wait_http(f"http://127.0.0.1:{http_port}/readyz")
-        yield Cluster(
+        cluster = Cluster(
             client=OvsgClient(f"http://127.0.0.1:{http_port}", api_key=API_KEY, timeout=120),
             grpc_address=f"127.0.0.1:{grpc_port}",
             encoders=encoders,
             encoder_metrics=[f"http://127.0.0.1:{m}/metrics" for m in enc_metrics],
             selection_address=f"127.0.0.1:{sel_port}",
             encoder_addresses=[f"127.0.0.1:{p}" for p in enc_ports],
+            env=env,
+            tmp=tmp,
         )
+        if ingestion:
+            cluster.start_ingestion("ingestion")
+        yield cluster
     finally:
-        for p in reversed(procs):
+        for p in reversed([*procs, *(cluster.procs if cluster else [])]):
             p.stop()

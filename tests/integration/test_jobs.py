@@ -71,3 +71,40 @@ def test_release_hands_a_job_to_the_next_worker_at_once(redis_url: str, monkeypa
     assert r.xpending(stream, keys.JOBS_GROUP)["pending"] == 1  # only the new delivery
     q.ack(again.id)
     r.delete(stream)
+
+
+def test_each_reclaim_counts_as_an_attempt(redis_url: str, monkeypatch) -> None:
+    """reclaim_idle_ms=0: every pending entry counts as its worker's death, with no waiting."""
+    stream = _isolated_stream(monkeypatch)
+    q = RedisJobQueue(redis_url, reclaim_idle_ms=0)
+    q.submit(IngestJob(scene_id="s4", upload_path="/tmp/w", attempt=1))  # one transient retry already
+    first = q.claim("w1", block_ms=100)
+    assert first is not None and first.reclaimed_from is None and first.job.attempt == 1
+    second = q.claim("w2", block_ms=100)  # w1 "died": its job is taken over
+    assert second is not None and second.id == first.id
+    assert (second.reclaimed_from, second.job.attempt) == ("w1", 2)
+    q.touch(second.id, "w2")  # a heartbeat is not a delivery
+    third = q.claim("w3", block_ms=100)
+    assert third is not None and (third.reclaimed_from, third.job.attempt) == ("w2", 3)
+    q.ack(third.id)
+    assert q.claim("w4", block_ms=50) is None
+    redis.Redis.from_url(redis_url).delete(stream)
+
+
+def test_a_lost_consumer_group_is_created_again(redis_url: str, monkeypatch) -> None:
+    """Issue 10: Redis restarted without its data, the worker looped on NOGROUP for good."""
+    stream = _isolated_stream(monkeypatch)
+    producer, worker = RedisJobQueue(redis_url), RedisJobQueue(redis_url)
+    producer.submit(IngestJob(scene_id="before", upload_path="/tmp/a"))
+    assert worker.claim("w", block_ms=100) is not None  # both now believe the group exists
+    r = redis.Redis.from_url(redis_url)
+    r.delete(stream)  # what a restart without persistence leaves: no stream, no group
+    assert worker.claim("w", block_ms=50) is None  # no NOGROUP: the group is made again
+    producer.submit(IngestJob(scene_id="after", upload_path="/tmp/b"))
+    again = worker.claim("w", block_ms=100)
+    assert again is not None and again.job.scene_id == "after"
+    r.delete(stream)
+    producer.submit(IngestJob(scene_id="third", upload_path="/tmp/c"))  # submit re-creates it too
+    r.delete(stream)
+    worker.ack(again.id)  # an ack into a lost group is no error either
+    r.delete(stream)

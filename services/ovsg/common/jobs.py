@@ -1,25 +1,34 @@
 """The job bus: a Redis Stream with a consumer group in deployments, a thread-safe queue in
 ``ovsg serve``. A job is acknowledged only when its scene is ``ready`` or ``failed``; jobs a dead
-worker left pending are reclaimed by the next worker after ``reclaim_idle_ms``."""
+worker left pending are reclaimed by the next worker after ``reclaim_idle_ms``, and each reclaim
+counts as an attempt (the stream's delivery counter). The consumer group is created again
+whenever it is gone (a Redis that restarted without its data), so workers never loop on NOGROUP."""
 
 from __future__ import annotations
 
 import abc
 import itertools
+import logging
 import queue
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import redis
 
 from . import keys
 from .schemas import IngestJob
 
+log = logging.getLogger(__name__)
+T = TypeVar("T")
+
 
 @dataclass
 class Delivery:
     id: str
-    job: IngestJob
+    job: IngestJob  # attempt: the job's own count plus the reclaims of this delivery
+    # The consumer that held the job before it was reclaimed (it died or hung); None: a new delivery.
+    reclaimed_from: str | None = None
 
 
 class JobQueue(abc.ABC):
@@ -68,7 +77,7 @@ class LocalJobQueue(JobQueue):
 
 
 class RedisJobQueue(JobQueue):
-    def __init__(self, url: str, reclaim_idle_ms: int = 15 * 60 * 1000):
+    def __init__(self, url: str, reclaim_idle_ms: int = 60 * 1000):
         # Any: redis-py types every reply as bytes | str | Awaitable; this client returns bytes.
         self.r: Any = redis.Redis.from_url(url)
         self.reclaim_idle_ms = reclaim_idle_ms
@@ -84,54 +93,89 @@ class RedisJobQueue(JobQueue):
                 raise
         self._group_ready = True
 
-    def submit(self, job: IngestJob) -> str:
+    def _grouped(self, call: Callable[[], T]) -> T:
+        """``call`` with the consumer group in place; once more after re-creating it if Redis says
+        it is gone (NOGROUP: the stream was lost, e.g. a restart without persistence)."""
         self._ensure_group()
-        return self.r.xadd(keys.JOBS_STREAM, {"job": job.model_dump_json()}).decode()
+        try:
+            return call()
+        except redis.ResponseError as e:
+            if "NOGROUP" not in str(e):
+                raise
+            log.warning("job stream %s lost its consumer group; creating it again", keys.JOBS_STREAM)
+            self._group_ready = False
+            self._ensure_group()
+            return call()
+
+    def submit(self, job: IngestJob) -> str:
+        return self._grouped(lambda: self.r.xadd(keys.JOBS_STREAM, {"job": job.model_dump_json()})).decode()
 
     def claim(self, consumer: str, block_ms: int = 1000) -> Delivery | None:
-        self._ensure_group()
+        return self._grouped(lambda: self._claim(consumer, block_ms))
+
+    def _claim(self, consumer: str, block_ms: int) -> Delivery | None:
         # First take over jobs that another worker claimed and never acknowledged (it died).
-        _, stale, _ = self.r.xautoclaim(
-            keys.JOBS_STREAM, keys.JOBS_GROUP, consumer, min_idle_time=self.reclaim_idle_ms, count=1
+        stale = self.r.xpending_range(
+            keys.JOBS_STREAM, keys.JOBS_GROUP, min="-", max="+", count=1, idle=self.reclaim_idle_ms
         )
-        entries = stale
-        if not entries:
-            resp = self.r.xreadgroup(
-                keys.JOBS_GROUP, consumer, {keys.JOBS_STREAM: ">"}, count=1, block=block_ms
+        if stale:
+            # XCLAIM (not JUSTID) moves it to us and counts the delivery; the count says how many
+            # workers got this entry, so a job that kills every worker it reaches runs out of attempts.
+            entry = stale[0]
+            claimed = self.r.xclaim(
+                keys.JOBS_STREAM,
+                keys.JOBS_GROUP,
+                consumer,
+                min_idle_time=self.reclaim_idle_ms,
+                message_ids=[entry["message_id"]],
             )
-            entries = resp[0][1] if resp else []
+            if claimed and claimed[0][1]:  # another worker may have been faster; a deleted entry is empty
+                msg_id, fields = claimed[0]
+                job = IngestJob.model_validate_json(fields[b"job"])
+                reclaims = int(entry["times_delivered"])  # deliveries before this one
+                job = job.model_copy(update={"attempt": job.attempt + reclaims})
+                return Delivery(msg_id.decode(), job, reclaimed_from=entry["consumer"].decode())
+        resp = self.r.xreadgroup(keys.JOBS_GROUP, consumer, {keys.JOBS_STREAM: ">"}, count=1, block=block_ms)
+        entries = resp[0][1] if resp else []
         if not entries:
             return None
         msg_id, fields = entries[0]
-        job = IngestJob.model_validate_json(fields[b"job"])
-        return Delivery(msg_id.decode(), job)
+        return Delivery(msg_id.decode(), IngestJob.model_validate_json(fields[b"job"]))
 
     def touch(self, delivery_id: str, consumer: str) -> None:
-        # XCLAIM by the owner with min idle 0 resets the entry's idle time.
-        self.r.xclaim(
-            keys.JOBS_STREAM,
-            keys.JOBS_GROUP,
-            consumer,
-            min_idle_time=0,
-            message_ids=[delivery_id],
-            justid=True,
+        # XCLAIM by the owner with min idle 0 resets the entry's idle time (JUSTID: without
+        # counting a delivery).
+        self._grouped(
+            lambda: self.r.xclaim(
+                keys.JOBS_STREAM,
+                keys.JOBS_GROUP,
+                consumer,
+                min_idle_time=0,
+                message_ids=[delivery_id],
+                justid=True,
+            )
         )
 
     def ack(self, delivery_id: str) -> None:
-        pipe = self.r.pipeline(transaction=True)
-        pipe.xack(keys.JOBS_STREAM, keys.JOBS_GROUP, delivery_id)
-        pipe.xdel(keys.JOBS_STREAM, delivery_id)
-        pipe.execute()
+        def done() -> None:
+            pipe = self.r.pipeline(transaction=True)
+            pipe.xack(keys.JOBS_STREAM, keys.JOBS_GROUP, delivery_id)
+            pipe.xdel(keys.JOBS_STREAM, delivery_id)
+            pipe.execute()
+
+        self._grouped(done)
 
     def release(self, delivery: Delivery, job: IngestJob | None = None) -> str:
         # One transaction: the job is never both pending and queued, nor lost in between.
-        self._ensure_group()
-        pipe = self.r.pipeline(transaction=True)
-        pipe.xadd(keys.JOBS_STREAM, {"job": (job or delivery.job).model_dump_json()})
-        pipe.xack(keys.JOBS_STREAM, keys.JOBS_GROUP, delivery.id)
-        pipe.xdel(keys.JOBS_STREAM, delivery.id)
-        new_id, _, _ = pipe.execute()
-        return new_id.decode()
+        def hand_back() -> str:
+            pipe = self.r.pipeline(transaction=True)
+            pipe.xadd(keys.JOBS_STREAM, {"job": (job or delivery.job).model_dump_json()})
+            pipe.xack(keys.JOBS_STREAM, keys.JOBS_GROUP, delivery.id)
+            pipe.xdel(keys.JOBS_STREAM, delivery.id)
+            new_id, _, _ = pipe.execute()
+            return new_id.decode()
+
+        return self._grouped(hand_back)
 
     def close(self) -> None:
         self.r.close()

@@ -123,11 +123,18 @@ class Settings(BaseSettings):
     encode_in_flight: int = Field(
         4, ge=1, description="Encoder requests in flight per scene (spread over the replicas)."
     )
-    job_heartbeat_s: float = Field(30.0, gt=0, description="How often a worker says a job is alive.")
+    job_heartbeat_s: float = Field(10.0, gt=0, description="How often a worker says a job is alive.")
     job_reclaim_s: float = Field(
-        900.0, gt=0, description="A job silent this long is taken over by another worker."
+        60.0,
+        gt=0,
+        description="A job whose worker has not said it is alive for this long (it died) is taken over "
+        "by another worker; keep it several job_heartbeat_s.",
     )
-    job_max_attempts: int = Field(3, ge=1, description="A scene fails after this many transient failures.")
+    job_max_attempts: int = Field(
+        3,
+        ge=1,
+        description="A scene fails after this many attempts (transient failures, workers that died on it).",
+    )
 
     # --- selection ----------------------------------------------------------------------------------
     prompt_template: str = Field(

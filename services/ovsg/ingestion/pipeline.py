@@ -7,8 +7,6 @@ Each stage reports progress through ``Progress``; any failure leaves only the sc
 from __future__ import annotations
 
 import logging
-import shutil
-import tempfile
 import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -30,6 +28,7 @@ from ..core.datasets.base import Frame, RGBDDataset
 from ..core.fusion import FusedCloud
 from ..core.segmentation import Segmentation
 from ..core.stages import FramePlan
+from .scratch import ScratchSpace
 
 log = logging.getLogger(__name__)
 
@@ -111,7 +110,7 @@ class ScenePipeline:
         self.store = store
         self.encoder = encoder
         self.selection = selection
-        self.scratch_dir = Path(scratch_dir)
+        self.scratch = ScratchSpace(scratch_dir)
         self.max_unpacked_bytes = max_unpacked_bytes
         self.config = config or PipelineConfig()
 
@@ -129,9 +128,20 @@ class ScenePipeline:
         encoding; the stages before are run again (they are deterministic) and only the crop
         batches selection does not hold yet are encoded."""
         progress = Progress(self.store, scene_id, cancel=cancel)
+        with self.scratch.run_dir(scene_id) as work:
+            return self._run(scene_id, work, upload_path, fmt, params, progress, resume)
+
+    def _run(
+        self,
+        scene_id: str,
+        work: Path,
+        upload_path: Path,
+        fmt: str | None,
+        params: SceneParams,
+        progress: Progress,
+        resume: ResumePoint | None,
+    ) -> dict:
         stats: dict = {}
-        self.scratch_dir.mkdir(parents=True, exist_ok=True)
-        work = Path(tempfile.mkdtemp(prefix=f"{scene_id}-", dir=self.scratch_dir))
         try:
             t = time.perf_counter()
             progress.enter(Stage.loading)
@@ -183,15 +193,13 @@ class ScenePipeline:
             return stats
         except SceneCancelled as e:
             if e.resume is None:  # handed back before selection held anything of it
-                self._drop_selection_state(scene_id)
+                self.drop_selection_state(scene_id)
             raise
         except BaseException:
-            self._drop_selection_state(scene_id)
+            self.drop_selection_state(scene_id)
             raise
-        finally:
-            shutil.rmtree(work, ignore_errors=True)
 
-    def _drop_selection_state(self, scene_id: str) -> None:
+    def drop_selection_state(self, scene_id: str) -> None:
         try:
             self.selection.drop_scene(scene_id)
         except Exception:  # best effort: selection also expires idle scenes on its own

@@ -2,7 +2,10 @@
 
 A job is acknowledged only once its scene is ``ready`` or ``failed``. Transient failures of the
 other services (unavailable, overloaded) put the job back with a higher attempt count instead of
-failing the scene; anything else fails the scene with a message and leaves only its record.
+failing the scene; anything else fails the scene with a message and leaves only its record. A job
+reclaimed from a worker that died counts as an attempt too, so a scene that kills every worker
+it reaches fails after ``max_attempts`` instead of looping; the dead runs' scratch folders are
+removed at start and at every reclaim.
 """
 
 from __future__ import annotations
@@ -67,6 +70,7 @@ class IngestionWorker:
         return self._thread is not None and self._thread.is_alive()
 
     def run_forever(self) -> None:
+        self._sweep_scratch()  # what runs that died before this process started left behind
         log.info("ingestion worker %s waiting for jobs", self.consumer)
         while not self._stop.is_set():
             try:
@@ -86,6 +90,25 @@ class IngestionWorker:
             self._discard_upload(job)
             self.jobs.ack(delivery.id)
             return
+        if delivery.reclaimed_from is not None:
+            log.warning(
+                "scene %s: worker %s stopped without finishing it (attempt %d of %d)",
+                job.scene_id,
+                delivery.reclaimed_from,
+                job.attempt,
+                self.max_attempts,
+            )
+            SCENES.labels("reclaimed").inc()
+            self._sweep_scratch()
+            if job.attempt >= self.max_attempts:
+                self._fail(
+                    job,
+                    f"gave up after {self.max_attempts} attempts: the ingestion worker building the "
+                    "scene stopped without finishing it (killed, out of memory or crashed) each time",
+                )
+                self.pipeline.drop_selection_state(job.scene_id)  # the dead run's
+                self.jobs.ack(delivery.id)
+                return
         self.store.update_scene(job.scene_id, status=SceneStatus.running, error=None, progress=0.0)
         resuming = f", resuming at {job.resume.views_done} views" if job.resume else ""
         log.info(
@@ -133,6 +156,12 @@ class IngestionWorker:
             SCENE_SECONDS.observe(time.perf_counter() - started)
         if not handed_back:
             self.jobs.ack(delivery.id)
+
+    def _sweep_scratch(self) -> None:
+        try:
+            self.pipeline.scratch.remove_dead()
+        except OSError:  # housekeeping: never a reason to stop taking jobs
+            log.warning("could not sweep the scratch folder", exc_info=True)
 
     def _heartbeat(self, delivery_id: str, done: threading.Event) -> None:
         while not done.wait(self.heartbeat_s):
