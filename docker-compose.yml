@@ -5,8 +5,13 @@
 # Encoders are reached as dns:///encoder:50051: Docker's DNS answers with every replica's address
 # and the gRPC clients balance round robin over them (no load balancer needed).
 # Each role runs its own slim image, built from one Dockerfile (deploy/Dockerfile, --target).
+# Only query publishes ports; encoder, selection and Redis are reachable inside the compose network
+# alone, and the gRPC services require the service token:
+#   export OVSG_INTERNAL_TOKEN=$(openssl rand -hex 32) OVSG_API_KEYS=tenant:key,...
 x-ovsg: &ovsg
   environment: &env
+    OVSG_INTERNAL_TOKEN: ${OVSG_INTERNAL_TOKEN:?set OVSG_INTERNAL_TOKEN to a long random string}
+    OVSG_API_KEYS: ${OVSG_API_KEYS:-}
     OVSG_REDIS_URL: redis://redis:6379/0
     OVSG_ENCODER_ADDR: dns:///encoder:50051
     OVSG_SELECTION_ADDR: selection:50052
@@ -21,7 +26,12 @@ x-ovsg: &ovsg
 services:
   redis:
     image: redis:7
-    command: ["redis-server", "--save", "", "--appendonly", "no"]
+    # Durable: every write in the append-only file, fsync'ed every second, on a named volume
+    # (a restart, even a kill, loses at most the last second; tests/e2e/test_self_healing.py).
+    command: ["redis-server", "--appendonly", "yes", "--appendfsync", "everysec", "--save", ""]
+    volumes:
+      - redis:/data
+    restart: unless-stopped
     healthcheck:
       test: ["CMD", "redis-cli", "ping"]
       interval: 5s
@@ -92,3 +102,4 @@ services:
 volumes:
   data:
   models:
+  redis:

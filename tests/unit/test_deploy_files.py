@@ -76,3 +76,81 @@ def test_autoscalers_target_real_deployments_and_scale_in_can_hand_back() -> Non
     # period must cover it, or Kubernetes kills it mid-hand-back and the job waits for a reclaim.
     grace = deployments["ingestion"]["spec"]["template"]["spec"]["terminationGracePeriodSeconds"]
     assert grace >= 45
+
+
+# --- what the deploy files must hold (issue 10) ---------------------------------------------------------
+def _deployments() -> dict[str, dict]:
+    return {d["metadata"]["name"]: d for _, d in _manifests() if d["kind"] == "Deployment"}
+
+
+def _ovsg_containers() -> dict[str, tuple[dict, dict]]:
+    """Deployment name -> (pod spec, its ovsg container)."""
+    out = {}
+    for name, d in _deployments().items():
+        spec = d["spec"]["template"]["spec"]
+        for c in spec["containers"]:
+            if c["image"].startswith("ovsg"):
+                out[name] = (spec, c)
+    return out
+
+
+def test_redis_is_durable_everywhere() -> None:
+    """AOF with fsync every second on a persistent volume, as tests/e2e/test_self_healing.py runs it."""
+    from tests.redis_server import PERSISTENCE_ARGS
+
+    def has_persistence(args: list[str]) -> bool:
+        return any(args[i : i + len(PERSISTENCE_ARGS)] == PERSISTENCE_ARGS for i in range(len(args)))
+
+    compose = yaml.safe_load((REPO / "docker-compose.yml").read_text())
+    redis = compose["services"]["redis"]
+    assert has_persistence(redis["command"]) and "no" not in redis["command"]
+    assert any(v.split(":")[0] in compose["volumes"] and v.endswith(":/data") for v in redis["volumes"])
+    k8s = _deployments()["redis"]
+    assert k8s["spec"]["strategy"]["type"] == "Recreate"  # one pod on the ReadWriteOnce volume
+    pod = k8s["spec"]["template"]["spec"]
+    (container,) = pod["containers"]
+    assert has_persistence(container["args"])
+    (mount,) = container["volumeMounts"]
+    volume = next(v for v in pod["volumes"] if v["name"] == mount["name"])
+    claims = {d["metadata"]["name"] for _, d in _manifests() if d["kind"] == "PersistentVolumeClaim"}
+    assert mount["mountPath"] == "/data" and volume["persistentVolumeClaim"]["claimName"] in claims
+
+
+def test_every_ovsg_pod_starts_probes_limits_and_runs_as_the_images_user() -> None:
+    dockerfile = (REPO / "deploy" / "Dockerfile").read_text()
+    uid = int(dockerfile.split("useradd --create-home --uid ")[1].split()[0])
+    containers = _ovsg_containers()
+    assert set(containers) == {"encoder", "selection", "ingestion", "query"}
+    for name, (pod, c) in containers.items():
+        assert "startupProbe" in c and "readinessProbe" in c and "livenessProbe" in c, name
+        for probe in ("startupProbe", "readinessProbe", "livenessProbe"):
+            assert "initialDelaySeconds" not in c[probe], (name, probe)  # the startup probe waits
+        resources = c["resources"]
+        assert {"cpu", "memory"} <= set(resources["requests"]) and "memory" in resources["limits"], name
+        assert pod["securityContext"]["runAsNonRoot"] is True and pod["securityContext"]["runAsUser"] == uid
+        assert c["securityContext"]["allowPrivilegeEscalation"] is False
+        token = next(e for e in c["env"] if e["name"] == "OVSG_INTERNAL_TOKEN")
+        assert token["valueFrom"]["secretKeyRef"]["name"] == "ovsg-secrets", name
+    secret = next(d for _, d in _manifests() if d["kind"] == "Secret")
+    assert {"internal-token", "api-keys"} <= set(secret["stringData"])
+
+
+def test_only_query_is_reachable_from_outside() -> None:
+    policies = [d for _, d in _manifests() if d["kind"] == "NetworkPolicy"]
+    deny = [p for p in policies if p["spec"]["podSelector"] == {} and "ingress" not in p["spec"]]
+    assert deny and deny[0]["spec"]["policyTypes"] == ["Ingress"]  # the namespace's default: nothing
+    open_to_all = {
+        p["spec"]["podSelector"]["matchLabels"]["app"]
+        for p in policies
+        for rule in p["spec"].get("ingress", [])
+        if "from" not in rule or any("ipBlock" in f for f in rule["from"])
+    }
+    assert open_to_all == {"query"}
+    # Ingestion takes no connections at all (its probes come from the kubelet): only the deny.
+    assert "ingestion" not in {p["spec"]["podSelector"].get("matchLabels", {}).get("app") for p in policies}
+    # compose: only query publishes ports, and every service gets the service token.
+    compose = yaml.safe_load((REPO / "docker-compose.yml").read_text())
+    published = {name for name, svc in compose["services"].items() if svc.get("ports")}
+    assert published == {"query"}
+    for name in _compose_commands():
+        assert "OVSG_INTERNAL_TOKEN" in compose["services"][name]["environment"], name
