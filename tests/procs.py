@@ -31,7 +31,7 @@ class ServiceProcess:
 
     def start(self) -> ServiceProcess:
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
-        self._log = open(self.log_path, "wb")  # noqa: SIM115 - closed in stop()
+        self._log = open(self.log_path, "ab")  # noqa: SIM115 - closed in stop(); a restart appends
         self.proc = subprocess.Popen(
             [self.python, "-m", "ovsg", *self.args],
             stdout=self._log,

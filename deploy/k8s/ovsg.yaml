@@ -104,7 +104,9 @@ apiVersion: apps/v1
 kind: Deployment
 metadata: { name: selection }
 spec:
-  replicas: 1   # holds per-scene selection state in memory (O(objects)); see docs/architecture.md
+  # Each scene's calls go to the replica it hashes to (clients resolve the headless Service); a
+  # replica that restarts loses its scenes and ingestion sends their views again.
+  replicas: 2
   selector: { matchLabels: { app: selection } }
   template:
     metadata: { labels: { app: selection, part-of: ovsg } }

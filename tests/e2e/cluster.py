@@ -25,10 +25,12 @@ class Cluster:
     grpc_address: str
     encoders: list[ServiceProcess]
     encoder_metrics: list[str]
-    selection_address: str
+    selection_address: str  # the first replica
     encoder_addresses: list[str]
     env: dict[str, str]
     tmp: Path
+    selections: list[ServiceProcess] = field(default_factory=list)
+    selection_addresses: list[str] = field(default_factory=list)
     procs: list[ServiceProcess] = field(default_factory=list)  # stopped, last first, at the end
 
     def start_ingestion(self, consumer: str, wait: bool = True) -> ServiceProcess:
@@ -56,6 +58,13 @@ def _encoder_args(port: int, metrics_port: int) -> list[str]:
     return ["encoder", "--port", str(port), "--metrics-port", str(metrics_port), "--text-cache-shared"]
 
 
+def selection_process(tmp: Path, env: dict[str, str], index: int, port: int) -> ServiceProcess:
+    """Selection replica ``index`` on ``port``, started and serving."""
+    name = "selection" if index == 0 else f"selection{index}"
+    proc = ServiceProcess(name, ["selection", "--port", str(port)], tmp, env).start()
+    return proc.wait_grpc(f"127.0.0.1:{port}")
+
+
 @contextmanager
 def running_cluster(
     tmp: Path,
@@ -64,18 +73,20 @@ def running_cluster(
     redis_url: str = TEST_REDIS_URL,
     env_overrides: dict[str, str] | None = None,
     ingestion: bool = True,
+    n_selection: int = 1,
 ):
-    """encoders, selection, one ingestion worker (unless ``ingestion`` is False: the test starts
-    its own with Cluster.start_ingestion) and query."""
+    """encoders, selection replicas, one ingestion worker (unless ``ingestion`` is False: the test
+    starts its own with Cluster.start_ingestion) and query."""
     enc_ports = [free_port() for _ in range(n_encoders)]
     enc_metrics = [free_port() for _ in range(n_encoders)]
-    sel_port, http_port, grpc_port = free_port(), free_port(), free_port()
+    sel_ports = [free_port() for _ in range(n_selection)]
+    http_port, grpc_port = free_port(), free_port()
     env = {
         "OVSG_REDIS_URL": redis_url,
         "OVSG_MODEL": model,
         "OVSG_DATA_DIR": str(tmp / "data"),
         "OVSG_ENCODER_ADDR": "ipv4:" + ",".join(f"127.0.0.1:{p}" for p in enc_ports),
-        "OVSG_SELECTION_ADDR": f"127.0.0.1:{sel_port}",
+        "OVSG_SELECTION_ADDR": "ipv4:" + ",".join(f"127.0.0.1:{p}" for p in sel_ports),
         "OVSG_INTERNAL_TOKEN": INTERNAL_TOKEN,
         "OVSG_API_KEYS": f"e2e:{API_KEY}",
         **(env_overrides or {}),
@@ -90,8 +101,8 @@ def running_cluster(
         procs.extend(encoders)
         for proc, port in zip(encoders, enc_ports, strict=True):
             proc.wait_grpc(f"127.0.0.1:{port}", timeout=180)
-        procs.append(ServiceProcess("selection", ["selection", "--port", str(sel_port)], tmp, env).start())
-        procs[-1].wait_grpc(f"127.0.0.1:{sel_port}")
+        selections = [selection_process(tmp, env, i, port) for i, port in enumerate(sel_ports)]
+        procs.extend(selections)
         query_args = ["query", "--port", str(http_port), "--grpc-port", str(grpc_port)]
         procs.append(ServiceProcess("query", query_args, tmp, env).start())
         procs[-1].wait_http(f"http://127.0.0.1:{http_port}/readyz")
@@ -100,7 +111,9 @@ def running_cluster(
             grpc_address=f"127.0.0.1:{grpc_port}",
             encoders=encoders,
             encoder_metrics=[f"http://127.0.0.1:{m}/metrics" for m in enc_metrics],
-            selection_address=f"127.0.0.1:{sel_port}",
+            selection_address=f"127.0.0.1:{sel_ports[0]}",
+            selections=selections,
+            selection_addresses=[f"127.0.0.1:{p}" for p in sel_ports],
             encoder_addresses=[f"127.0.0.1:{p}" for p in enc_ports],
             env=env,
             tmp=tmp,

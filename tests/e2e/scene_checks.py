@@ -33,18 +33,24 @@ def majority_instance(scene: SyntheticScene, xyz: np.ndarray, segment: np.ndarra
 def upload_and_check_colours(client: OvsgClient, scene: SyntheticScene, archive: Path) -> str:
     """Runs the scenario and returns the scene id; every assertion names what went wrong."""
     created = client.upload(archive, name="synthetic-room", params=E2E_PARAMS)
-    record = client.wait(created["id"], timeout=300)
+    check_colours(client, scene, created["id"])
+    return created["id"]
+
+
+def check_colours(client: OvsgClient, scene: SyntheticScene, scene_id: str) -> dict:
+    """Wait for the scene, check each colour's top object; returns the record."""
+    record = client.wait(scene_id, timeout=300)
     assert record["status"] == "ready", f"scene did not become ready: {record}"
     stats = record["stats"]
     assert stats["n_segments"] >= 7 and stats["n_views"] > 0, stats
 
-    xyz, _, segment = artifacts.decode_ply(client.pointcloud(created["id"]))
+    xyz, _, segment = artifacts.decode_ply(client.pointcloud(scene_id))
     for colour in PROBE_COLORS:
-        results = client.query(created["id"], f"the {colour} object", top_k=3)["results"]
+        results = client.query(scene_id, f"the {colour} object", top_k=3)["results"]
         assert results, f"no results for {colour}"
         top = results[0]
         truth = scene.object_by_color(colour).id
         got = majority_instance(scene, xyz, segment, top["id"])
         assert got == truth, f"'{colour}': top object {top} is instance {got}, expected {truth}"
         assert top["score"] > 0.5, f"'{colour}': weak top score {top['score']}"
-    return created["id"]
+    return record

@@ -7,7 +7,7 @@ import pytest
 
 from ovsg.common import artifacts
 from ovsg.common.errors import Conflict, InvalidInput, NotFound
-from ovsg.common.grpc_util import check_health, to_matrix
+from ovsg.common.grpc_util import check_health, make_channel, to_matrix
 from ovsg.common.interfaces import ObjectGeometry, ViewRef
 from ovsg.common.schemas import SceneRecord, SceneStatus
 from ovsg.common.selection_client import SERVICE_NAME, SelectionClient
@@ -85,8 +85,8 @@ def test_errors_cross_the_wire_as_their_type(served, probe):
     with pytest.raises(InvalidInput, match="dimension 3"):
         client.add_views("s1", [ViewRef(1, 0, (0, 0, 1, 1))], np.ones((1, 3), np.float32))
     # A malformed bbox can only come from a hand-built request.
-    with SelectionClient(f"127.0.0.1:{port}") as raw:
-        stub = selection_pb2_grpc.SelectionStub(raw._channel)
+    with make_channel(f"127.0.0.1:{port}") as raw:
+        stub = selection_pb2_grpc.SelectionStub(raw)
         request = selection_pb2.AddViewsRequest(
             scene_id="s1",
             views=[selection_pb2.ViewRef(object_id=1, bbox=[1, 2])],
@@ -125,3 +125,49 @@ def test_a_forged_finalize_cannot_replace_a_ready_scene(served, probe):
     with pytest.raises(NotFound, match="does not exist"):
         client.finalize_scene("never-uploaded", [geometry(1)])
     assert (store.get_artifact("grpc-scene", artifacts.OBJECTS), store.require_scene("grpc-scene")) == before
+
+
+def test_a_scene_stays_on_one_replica_and_a_restarted_one_says_so(tmp_path, probe) -> None:
+    """Two replicas behind one target: every call of a scene goes to the replica it hashes to
+    (whichever client sends it), and a replica that lost the scene answers SceneNotBegun."""
+    from ovsg.common.errors import SceneNotBegun
+    from ovsg.common.selection_client import pick_replica, replica_addresses
+
+    store = LocalStore(tmp_path)
+    services = [SelectionService(store, probe) for _ in range(2)]
+    servers = [create_server(s, "127.0.0.1:0").start() for s in services]
+    target = "ipv4:" + ",".join(f"127.0.0.1:{s.port}" for s in servers)
+    assert replica_addresses(target) == sorted(f"127.0.0.1:{s.port}" for s in servers)
+    # Scene ids until each replica wins some (the ports, hence the hashes, differ per run).
+    owners: dict[str, str] = {}
+    for i in range(100):
+        owners[f"scene-{i}"] = pick_replica(f"scene-{i}", replica_addresses(target))
+        if len(set(owners.values())) == 2:
+            break
+    scenes = list(owners)
+    try:
+        for scene_id in scenes:
+            store.put_scene(SceneRecord(id=scene_id, status=SceneStatus.running))
+            with (
+                SelectionClient(target, timeout_s=10) as first,
+                SelectionClient(target, timeout_s=10) as other,
+            ):
+                first.begin_scene(scene_id, [], [])
+                other.add_views(
+                    scene_id, [ViewRef(1, 0, (0, 0, 1, 1))], probe.encode_images(solid((255, 0, 0)))
+                )
+            owner = pick_replica(scene_id, replica_addresses(target))
+            holders = [
+                f"127.0.0.1:{s.port}"
+                for s, svc in zip(servers, services, strict=True)
+                if scene_id in svc.active_scenes()
+            ]
+            assert holders == [owner]
+        assert all(svc.active_scenes() for svc in services)  # both replicas serve scenes
+        lost = scenes[0]
+        next(svc for svc in services if lost in svc.active_scenes()).drop_scene(lost)  # "restarted"
+        with SelectionClient(target, timeout_s=10) as client, pytest.raises(SceneNotBegun):
+            client.finalize_scene(lost, [geometry(1)])
+    finally:
+        for server in servers:
+            server.stop(0)

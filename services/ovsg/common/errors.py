@@ -53,6 +53,13 @@ class Conflict(OvsgError):
     code = "conflict"
 
 
+class SceneNotBegun(Conflict):
+    """Selection holds no state for the scene (never begun, or its process restarted since): the
+    caller may begin it again and send its views again."""
+
+    code = "scene_not_begun"
+
+
 class TooLarge(OvsgError):
     """The request is bigger than a limit allows; sending it again will not help."""
 

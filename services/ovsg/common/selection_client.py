@@ -3,7 +3,10 @@ and ``ovsg.v1.selection`` messages (used by the client here and by the selection
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import hashlib
+import socket
+import threading
+from collections.abc import Sequence
 from typing import Any
 
 import grpc
@@ -11,7 +14,7 @@ import numpy as np
 
 from ..v1 import selection_pb2, selection_pb2_grpc
 from .errors import InvalidInput, from_grpc_error
-from .grpc_util import MAX_MESSAGE_BYTES, make_channel, to_matrix
+from .grpc_util import MAX_MESSAGE_BYTES, grpc_address, make_channel, to_matrix
 from .interfaces import ObjectGeometry, SelectedView, ViewRef
 
 SERVICE_NAME = selection_pb2.DESCRIPTOR.services_by_name["Selection"].full_name
@@ -85,25 +88,84 @@ def selected_from_proto(msg: selection_pb2.SelectedView) -> SelectedView:
     )
 
 
+def replica_addresses(target: str) -> list[str]:
+    """The host:port of every selection replica ``target`` names, sorted: ``ipv4:a:p,b:p`` lists
+    them; ``[dns:///]host:port`` is resolved now (a headless Service or compose --scale answers
+    with every replica)."""
+    if target.startswith("ipv4:"):
+        return sorted(target[len("ipv4:") :].split(","))
+    host, _, port = target.removeprefix("dns:///").rpartition(":")
+    try:
+        infos = socket.getaddrinfo(host, int(port), type=socket.SOCK_STREAM)
+    except (OSError, ValueError):  # unresolvable now: let gRPC try (and report) the name itself
+        return [target]
+    return sorted({grpc_address(str(info[4][0]), int(port)) for info in infos})
+
+
+def pick_replica(scene_id: str, addresses: Sequence[str]) -> str:
+    """The replica a scene's calls go to: rendezvous hashing, so every client (any worker) picks
+    the same one, and a replica joining or leaving moves only the scenes it wins or held."""
+    return max(addresses, key=lambda a: hashlib.sha256(f"{scene_id}|{a}".encode()).digest())
+
+
 class SelectionClient:
     """Implements ``SelectionAPI``; errors come back as the OvsgError the server raised.
 
-    The service keeps each scene's state in its process, so ``target`` must be one replica (a
-    scene's calls spread over several replicas would find the scene "not begun").
+    A replica keeps the scenes it serves in its process, so all calls of one scene go to one
+    replica (:func:`pick_replica` over :func:`replica_addresses`); several replicas share the
+    scenes between them. Calls wait (up to ``timeout_s``) for a replica that is restarting; one
+    that restarted answers SceneNotBegun and the pipeline sends the scene's views again.
     """
 
     def __init__(self, target: str, timeout_s: float = 60.0, token: str | None = None) -> None:
         """``token``: the internal service token the server requires (OVSG_INTERNAL_TOKEN)."""
         self.target = target
         self.timeout_s = timeout_s
-        self._channel = make_channel(target, token, _RETRY_BUFFER_OPTIONS)
-        self._stub = selection_pb2_grpc.SelectionStub(self._channel)
+        self._token = token
+        self._lock = threading.Lock()
+        self._channels: dict[str, grpc.Channel] = {}
+        self._pinned: dict[str, str] = {}  # scene id -> the replica it was begun on
 
-    def _call(self, method: Callable[..., Any], request: Any) -> Any:
+    def _stub(self, address: str) -> selection_pb2_grpc.SelectionStub:
+        with self._lock:
+            channel = self._channels.get(address)
+            if channel is None:
+                channel = self._channels[address] = make_channel(address, self._token, _RETRY_BUFFER_OPTIONS)
+        return selection_pb2_grpc.SelectionStub(channel)
+
+    def _replica(self, scene_id: str, begin: bool = False) -> str:
+        with self._lock:
+            pinned = None if begin else self._pinned.get(scene_id)
+        if pinned is not None:
+            return pinned
+        address = pick_replica(scene_id, replica_addresses(self.target))
+        with self._lock:
+            self._pinned[scene_id] = address
+        return address
+
+    def _call(self, scene_id: str, method: str, request: Any, begin: bool = False) -> Any:
+        address = self._replica(scene_id, begin)
         try:
-            return method(request, timeout=self.timeout_s)
+            return getattr(self._stub(address), method)(request, timeout=self.timeout_s, wait_for_ready=True)
+        except grpc.RpcError as e:
+            error = from_grpc_error(e)
+        if not error.transient:
+            raise error
+        # The replica did not come back within the deadline: if it left the name, the scene
+        # goes to the replica that wins it now (which answers SceneNotBegun: views again).
+        addresses = replica_addresses(self.target)
+        if address in addresses or not addresses:
+            raise error
+        with self._lock:
+            self._pinned[scene_id] = pick_replica(scene_id, addresses)
+        try:
+            return getattr(self._stub(self._pinned[scene_id]), method)(request, timeout=self.timeout_s)
         except grpc.RpcError as e:
             raise from_grpc_error(e) from e
+
+    def _forget(self, scene_id: str) -> None:
+        with self._lock:
+            self._pinned.pop(scene_id, None)
 
     def begin_scene(
         self,
@@ -120,27 +182,36 @@ class SelectionClient:
             strategy=strategy,
             resume=resume,
         )
-        return int(self._call(self._stub.BeginScene, request).views)
+        # A resumed scene stays where it was begun; a new one goes where it hashes now.
+        return int(self._call(scene_id, "BeginScene", request, begin=not resume).views)
 
     def add_views(self, scene_id: str, views: Sequence[ViewRef], features: np.ndarray) -> int:
         request = selection_pb2.AddViewsRequest(
             scene_id=scene_id, views=[view_to_proto(v) for v in views], features=to_matrix(features)
         )
-        return int(self._call(self._stub.AddViews, request).accepted)
+        return int(self._call(scene_id, "AddViews", request).accepted)
 
     def finalize_scene(self, scene_id: str, objects: Sequence[ObjectGeometry]) -> list[SelectedView]:
         request = selection_pb2.FinalizeSceneRequest(
             scene_id=scene_id, objects=[geometry_to_proto(o) for o in objects]
         )
-        return [selected_from_proto(s) for s in self._call(self._stub.FinalizeScene, request).selected]
+        selected = [selected_from_proto(s) for s in self._call(scene_id, "FinalizeScene", request).selected]
+        self._forget(scene_id)
+        return selected
 
     def drop_scene(self, scene_id: str) -> bool:
         """Forget a scene without writing; False when it was not begun."""
         request = selection_pb2.DropSceneRequest(scene_id=scene_id)
-        return bool(self._call(self._stub.DropScene, request).existed)
+        try:
+            return bool(self._call(scene_id, "DropScene", request).existed)
+        finally:
+            self._forget(scene_id)
 
     def close(self) -> None:
-        self._channel.close()
+        with self._lock:
+            channels, self._channels = list(self._channels.values()), {}
+        for channel in channels:
+            channel.close()
 
     def __enter__(self) -> SelectionClient:
         return self

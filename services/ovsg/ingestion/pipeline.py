@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..common import artifacts
+from ..common.errors import SceneNotBegun
 from ..common.interfaces import EncoderAPI, SelectedView, SelectionAPI, ViewRef
 from ..common.prompts import default_entropy_prompts, default_label_prompts
 from ..common.schemas import ResumePoint, SceneParams, SceneStatus, Stage
@@ -31,6 +32,9 @@ from ..core.stages import FramePlan
 from .scratch import ScratchSpace
 
 log = logging.getLogger(__name__)
+
+# Times a scene's views are sent to selection again after it lost them (restarts mid-scene).
+SELECTION_RESTARTS = 3
 
 # Share of the overall progress bar given to each stage.
 _STAGE_SPAN = {
@@ -167,17 +171,29 @@ class ScenePipeline:
                 seconds_segmenting=round(time.perf_counter() - t, 3),
             )
 
-            t = time.perf_counter()
-            progress.enter(Stage.encoding)
-            n_views, resumed = self._encode(scene_id, dataset, plan, cloud, seg, params, progress, resume)
-            stats.update(n_views=n_views, seconds_encoding=round(time.perf_counter() - t, 3))
-            if resumed:
-                stats["n_views_resumed"] = resumed
-
-            t = time.perf_counter()
-            progress.enter(Stage.finalizing)
             geometry = stages.object_geometry(cloud.points, seg.labels, seg.n_segments)
-            selected = self.selection.finalize_scene(scene_id, geometry)
+            for restart in range(SELECTION_RESTARTS + 1):
+                try:
+                    t = time.perf_counter()
+                    progress.enter(Stage.encoding)
+                    n_views, resumed = self._encode(
+                        scene_id, dataset, plan, cloud, seg, params, progress, resume
+                    )
+                    stats.update(n_views=n_views, seconds_encoding=round(time.perf_counter() - t, 3))
+                    if resumed:
+                        stats["n_views_resumed"] = resumed
+                    t = time.perf_counter()
+                    progress.enter(Stage.finalizing)
+                    selected = self.selection.finalize_scene(scene_id, geometry)
+                    break
+                except SceneNotBegun:
+                    # The selection replica restarted (or was replaced) and lost the scene: what
+                    # it needs is the views again, so begin it and encode them once more.
+                    if restart == SELECTION_RESTARTS:
+                        raise
+                    log.warning("scene %s: selection lost its state; encoding the views again", scene_id)
+                    stats["selection_restarts"] = restart + 1
+                    resume = None
             thumbs = self._thumbnails(dataset, plan, cloud, selected)
             thumbs[artifacts.POINTCLOUD] = artifacts.encode_ply(cloud.points, cloud.colors, seg.labels)
             graph = stages.scene_graph(dataset, plan, cloud.points, seg.labels)

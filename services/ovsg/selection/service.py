@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..common import artifacts, keys
-from ..common.errors import Conflict, InvalidInput
+from ..common.errors import Conflict, InvalidInput, SceneNotBegun
 from ..common.interfaces import EncoderAPI, ObjectGeometry, SelectedView, ViewRef
 from ..common.keys import DEFAULT_TENANT
 from ..common.prompts import (
@@ -121,6 +121,8 @@ class SelectionService:
         if old is not None:
             with old.lock:
                 old.closed = True
+        log.info("scene %s begun (%s, %d entropy and %d label prompts)", scene_id, accumulator.strategy,
+                 len(entropy_list), len(label_list))  # fmt: skip
         return 0
 
     def add_views(self, scene_id: str, views: Sequence[ViewRef], features: np.ndarray) -> int:
@@ -201,8 +203,8 @@ class SelectionService:
     def _scene(self, scene_id: str) -> _Scene:
         with self._lock:
             scene = self._scenes.get(scene_id)
-        if scene is None:
-            raise Conflict(f"scene {scene_id} was not begun")
+        if scene is None:  # never begun here, or this process restarted since
+            raise SceneNotBegun(f"scene {scene_id} was not begun")
         return scene
 
     def _forget(self, scene_id: str, scene: _Scene) -> None:
