@@ -21,7 +21,9 @@ apiVersion: v1
 kind: PersistentVolumeClaim
 metadata: { name: ovsg-data }
 spec:
-  accessModes: [ReadWriteMany]   # query writes uploads, ingestion reads them
+  # Uploads (query writes, ingestion reads) and the bulky artifacts (blobs/: point clouds, features,
+  # thumbnails, written by ingestion and selection, read by query).
+  accessModes: [ReadWriteMany]
   resources: { requests: { storage: 100Gi } }
 ---
 apiVersion: v1
@@ -121,6 +123,7 @@ spec:
             - name: OVSG_INTERNAL_TOKEN
               valueFrom: { secretKeyRef: { name: ovsg-secrets, key: internal-token } }
           ports: [{ containerPort: 50052 }]
+          volumeMounts: [{ name: data, mountPath: /data }]   # it writes each scene's features there
           securityContext: { allowPrivilegeEscalation: false }
           resources:
             requests: { cpu: 500m, memory: 256Mi }
@@ -128,6 +131,7 @@ spec:
           startupProbe: { grpc: { port: 50052 }, periodSeconds: 2, failureThreshold: 60 }
           readinessProbe: { grpc: { port: 50052 }, periodSeconds: 5 }
           livenessProbe: { grpc: { port: 50052 }, periodSeconds: 10 }
+      volumes: [{ name: data, persistentVolumeClaim: { claimName: ovsg-data } }]
 ---
 apiVersion: v1
 kind: Service

@@ -42,7 +42,9 @@ log = logging.getLogger(__name__)
 
 # --- parts --------------------------------------------------------------------------------------------
 def redis_store(settings: Settings) -> RedisStore:
-    return RedisStore(settings.redis_url)
+    # Point clouds, features and thumbnails go to the data volume every role that writes or reads
+    # them mounts (query, ingestion, selection); Redis keeps records, object rows and jobs.
+    return RedisStore(settings.redis_url, blob_dir=settings.data_dir / "blobs")
 
 
 def local_store(settings: Settings) -> LocalStore:

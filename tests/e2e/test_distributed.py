@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import grpc
 import pytest
+import redis
 
+from ovsg.common import artifacts, keys
 from ovsg.common.encoder_client import EncoderClient
 from ovsg.common.errors import Conflict, Unauthorized
 from ovsg.common.interfaces import ObjectGeometry
@@ -32,6 +34,14 @@ def test_scene_through_all_services_with_two_encoder_replicas(cluster, tmp_path)
     # Round robin: both replicas did a real share of the crops.
     assert all(n > 0.2 * sum(per_replica) for n in per_replica), per_replica
 
+    # Point cloud, features and thumbnails are files on the data volume, not Redis memory.
+    blobs = cluster.tmp / "data" / "blobs" / "scenes" / scene_id
+    assert (blobs / artifacts.FEATURES).is_file() and (blobs / artifacts.POINTCLOUD).is_file()
+    assert list((blobs / "thumbnails").glob("*.jpg"))
+    with redis.Redis.from_url(cluster.env["OVSG_REDIS_URL"]) as r:
+        assert r.exists(keys.scene_artifact(scene_id, artifacts.FEATURES)) == 0
+        assert r.exists(keys.scene_artifact(scene_id, artifacts.OBJECTS)) == 1
+
     # gRPC Query.Search ranks exactly like REST, with the same key.
     search = query_pb2.SearchRequest(scene_id=scene_id, text="blue", top_k=3)
     with grpc.insecure_channel(cluster.grpc_address) as ch:
@@ -43,6 +53,7 @@ def test_scene_through_all_services_with_two_encoder_replicas(cluster, tmp_path)
     rest = cluster.client.query(scene_id, "blue", top_k=3)["results"]
     assert [h.object_id for h in reply.results] == [r["id"] for r in rest]
     cluster.client.delete_scene(scene_id)
+    assert not blobs.exists()
 
 
 def test_internal_ports_refuse_callers_without_the_service_token(cluster, tmp_path) -> None:

@@ -7,17 +7,18 @@ import pytest
 import redis
 
 from ovsg.common import artifacts, keys
-from ovsg.common.errors import InvalidInput, NotFound
+from ovsg.common.errors import Conflict, InvalidInput, NotFound
 from ovsg.common.schemas import ObjectNode, SceneRecord, SceneStatus, Stage
 from ovsg.common.store import LocalStore, RedisStore, Store
 
 
-@pytest.fixture(params=["local", "redis"])
+@pytest.fixture(params=["local", "redis", "redis+blobs"])
 def store(request, tmp_path) -> Store:
     if request.param == "local":
         yield LocalStore(tmp_path / "store")
     else:
-        s = RedisStore(request.getfixturevalue("redis_url"))
+        blobs = tmp_path / "blobs" if request.param == "redis+blobs" else None
+        s = RedisStore(request.getfixturevalue("redis_url"), blob_dir=blobs)
         yield s
         s.close()
 
@@ -112,3 +113,36 @@ def test_ply_roundtrip() -> None:
     np.testing.assert_array_equal(x2, xyz)
     np.testing.assert_array_equal(c2, rgb)
     np.testing.assert_array_equal(s2, seg)
+
+
+def test_bulky_artifacts_live_on_the_data_volume(redis_url: str, tmp_path, scene_id: str) -> None:
+    """Point cloud, features and thumbnails as files under blob_dir; Redis holds the record, the
+    object rows and the names; deleting the scene removes the files."""
+    store = RedisStore(redis_url, blob_dir=tmp_path / "blobs")
+    store.put_scene(SceneRecord(id=scene_id, status=SceneStatus.running))
+    blobs = {
+        artifacts.FEATURES: b"features",
+        artifacts.POINTCLOUD: b"ply",
+        artifacts.thumbnail(4): b"jpeg",
+    }
+    store.put_artifacts(scene_id, {**blobs, artifacts.OBJECTS: b"[]"})
+    folder = tmp_path / "blobs" / "scenes" / scene_id
+    assert {
+        p.relative_to(folder).as_posix(): p.read_bytes() for p in folder.rglob("*") if p.is_file()
+    } == blobs
+    for name in blobs:
+        assert store.r.exists(keys.scene_artifact(scene_id, name)) == 0
+        assert store.get_artifact(scene_id, name) == blobs[name]
+    assert store.r.get(keys.scene_artifact(scene_id, artifacts.OBJECTS)) == b"[]"
+    assert store.list_artifacts(scene_id) == sorted([*blobs, artifacts.OBJECTS])
+    # A scene written before blobs moved to files is still read from Redis.
+    store.r.set(keys.scene_artifact(scene_id, artifacts.thumbnail(9)), b"old")
+    assert store.get_artifact(scene_id, artifacts.thumbnail(9)) == b"old"
+    # A write the state check refuses replaces no file.
+    store.update_scene(scene_id, status=SceneStatus.ready)
+    with pytest.raises(Conflict):
+        store.put_artifacts(scene_id, {artifacts.FEATURES: b"forged"}, expect=SceneStatus.running)
+    assert store.get_artifact(scene_id, artifacts.FEATURES) == b"features"
+    assert store.delete_scene(scene_id) and not folder.exists()
+    store.r.delete(keys.scene_artifact(scene_id, artifacts.thumbnail(9)))
+    store.close()

@@ -22,6 +22,13 @@ def thumbnail(object_id: int) -> str:
     return f"thumbnails/{int(object_id)}.jpg"
 
 
+def is_bulky(name: str) -> bool:
+    """Artifacts a deployment keeps as files on the data volume rather than in Redis memory: the
+    point cloud (MBs), the feature matrix (objects x dim floats) and the thumbnails. Records,
+    object rows and graph edges stay in Redis."""
+    return name in (FEATURES, POINTCLOUD) or name.startswith("thumbnails/")
+
+
 def encode_matrix(m: np.ndarray) -> bytes:
     buf = io.BytesIO()
     np.save(buf, np.ascontiguousarray(m, dtype=np.float32), allow_pickle=False)

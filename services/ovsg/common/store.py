@@ -2,7 +2,9 @@
 
 ``RedisStore`` is used in deployments, ``LocalStore`` (a directory) by ``ovsg serve``. Both are
 exercised by the same tests. Artifacts are opaque bytes; their names and encodings live in
-``ovsg.common.artifacts`` so that writers and readers agree.
+``ovsg.common.artifacts`` so that writers and readers agree. With a ``blob_dir`` (the data volume,
+``wiring.redis_store``), RedisStore keeps the bulky artifacts (``artifacts.is_bulky``: point cloud,
+features, thumbnails) as files there and only records, object rows, graphs and the job bus in Redis.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from typing import Any
 import redis
 
 from . import keys
+from .artifacts import is_bulky
 from .errors import Conflict, NotFound
 from .keys import DEFAULT_TENANT
 from .schemas import SceneRecord, SceneStatus
@@ -208,9 +211,21 @@ class RedisChangeFeed(ChangeFeed):
             self._stop.wait(self.RETRY_S)
 
 
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write to a temporary name beside ``path`` and rename: a reader never sees half a file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
+    with os.fdopen(fd, "wb") as f:
+        f.write(data)
+    os.replace(tmp, path)
+
+
 class RedisStore(Store):
-    def __init__(self, url: str):
+    def __init__(self, url: str, blob_dir: str | os.PathLike[str] | None = None):
+        """``blob_dir``: a folder every process of the deployment shares (the data volume) for the
+        bulky artifacts; None keeps every artifact in Redis."""
         self.url = url
+        self.blob_dir = Path(blob_dir) if blob_dir is not None else None
         # Any: redis-py types every reply as bytes | str | Awaitable; this client returns bytes.
         self.r: Any = redis.Redis.from_url(url)
         self._feed: RedisChangeFeed | None = None
@@ -253,16 +268,22 @@ class RedisStore(Store):
     ) -> None:
         record_key = keys.scene_record(scene_id)
         names = {name: keys.scene_artifact(scene_id, name) for name in artifacts}
+        files = {name: self._blob_path(scene_id, name) for name in artifacts if self._is_file(name)}
 
         def write(pipe: Any) -> None:
             # WATCH (redis-py's transaction()): the record checked here is the one the write
             # replaces; a concurrent change of it makes EXEC fail and this run again.
             raw = pipe.get(record_key)
             record = SceneRecord.model_validate_json(raw) if raw else None
-            check_expected(scene_id, record, expect)
+            check_expected(scene_id, record, expect)  # before any file is replaced
+            for name, path in files.items():
+                write_atomic(path, artifacts[name])
             pipe.multi()
             for name, data in artifacts.items():
-                pipe.set(names[name], data)
+                if name in files:
+                    pipe.delete(names[name])  # a copy from before blobs moved to files
+                else:
+                    pipe.set(names[name], data)
                 pipe.sadd(keys.scene_artifact_index(scene_id), name)
             if record is not None:
                 pipe.set(record_key, bumped(record).model_dump_json())
@@ -271,7 +292,19 @@ class RedisStore(Store):
         self.r.transaction(write, record_key)
 
     def get_artifact(self, scene_id: str, name: str) -> bytes | None:
+        if self._is_file(name):
+            try:
+                return self._blob_path(scene_id, name).read_bytes()
+            except FileNotFoundError:
+                pass  # written before blobs moved to files: in Redis, if anywhere
         return self.r.get(keys.scene_artifact(scene_id, name))
+
+    def _is_file(self, name: str) -> bool:
+        return self.blob_dir is not None and is_bulky(name)
+
+    def _blob_path(self, scene_id: str, name: str) -> Path:
+        assert self.blob_dir is not None
+        return self.blob_dir / "scenes" / keys.check_scene_id(scene_id) / keys.check_artifact_name(name)
 
     def list_artifacts(self, scene_id: str) -> list[str]:
         return sorted(n.decode() for n in self.r.smembers(keys.scene_artifact_index(scene_id)))
@@ -284,6 +317,8 @@ class RedisStore(Store):
         pipe.delete(keys.scene_artifact_index(scene_id))
         pipe.publish(keys.SCENE_CHANGES, scene_id)
         pipe.execute()
+        if self.blob_dir is not None:
+            shutil.rmtree(self.blob_dir / "scenes" / keys.check_scene_id(scene_id), ignore_errors=True)
 
     def delete_scene(self, scene_id: str) -> bool:
         existed = self.r.exists(keys.scene_record(scene_id)) > 0
@@ -332,15 +367,8 @@ class LocalStore(Store):
     def _scene_dir(self, scene_id: str) -> Path:
         return self.root / "scenes" / keys.check_scene_id(scene_id)
 
-    def _write_atomic(self, path: Path, data: bytes) -> None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-
     def put_scene(self, record: SceneRecord) -> None:
-        self._write_atomic(self._scene_dir(record.id) / "record.json", record.model_dump_json().encode())
+        write_atomic(self._scene_dir(record.id) / "record.json", record.model_dump_json().encode())
         self._feed.notify(record.id)
 
     def get_scene(self, scene_id: str) -> SceneRecord | None:
@@ -369,7 +397,7 @@ class LocalStore(Store):
             record = self.get_scene(scene_id)
             check_expected(scene_id, record, expect)
             for name, data in artifacts.items():
-                self._write_atomic(paths[name], data)
+                write_atomic(paths[name], data)
             if record is not None:
                 self.put_scene(bumped(record))
         self._feed.notify(scene_id)
