@@ -236,3 +236,18 @@ def test_keys_over_http_client_error_message(serve) -> None:
     api = serve(api_keys=KEYS)
     response = httpx.get(f"{api.url}/v1/scenes")
     assert response.json()["error"]["message"] == auth.WRONG_API_KEY
+
+
+@pytest.mark.parametrize("token", [None, "s3cret"])
+def test_internal_services_warn_loudly_without_a_token(tmp_path, caplog, token) -> None:
+    from ovsg import wiring
+    from ovsg.common.settings import Settings
+
+    settings = Settings(
+        data_dir=tmp_path, model="probe-color", internal_token=token, encoder_port=0, selection_port=0
+    )
+    with caplog.at_level("WARNING", logger="ovsg.wiring"):
+        for build in (wiring.build_selection, wiring.build_encoder):
+            build(settings).close()
+    warned = [r.getMessage() for r in caplog.records if "OVSG_INTERNAL_TOKEN is not set" in r.getMessage()]
+    assert len(warned) == (2 if token is None else 0), warned

@@ -36,7 +36,11 @@ class Settings(BaseSettings):
         description="gRPC target of the encoder: host:port, dns:///encoder:50051 or ipv4:h1:p1,h2:p2 "
         "(round robin over every address).",
     )
-    selection_addr: str = Field("127.0.0.1:50052", description="gRPC target of the selection service.")
+    selection_addr: str = Field(
+        "127.0.0.1:50052",
+        description="gRPC target of the selection replicas: host:port, dns:///selection:50052 or "
+        "ipv4:h1:p1,h2:p2 (each scene goes to the replica it hashes to).",
+    )
 
     # --- serving ------------------------------------------------------------------------------------
     host: str = Field("127.0.0.1", description="Address the servers bind (0.0.0.0 in containers).")
