@@ -3,42 +3,46 @@ lock dies with its process, whatever kills it)."""
 
 from __future__ import annotations
 
-import multiprocessing
-import os
-import signal
+import subprocess
+import sys
 from pathlib import Path
 
 from ovsg.ingestion.scratch import ScratchSpace
 
+# A run in a process of its own: says "ready" once its folder holds a file, then waits for stdin.
+_HOLD = """
+import sys
+from pathlib import Path
+from ovsg.ingestion.scratch import ScratchSpace
+with ScratchSpace(Path(sys.argv[1])).run_dir("held") as folder:
+    (folder / "frame.png").write_bytes(b"x")
+    print("ready", flush=True)
+    sys.stdin.readline()
+"""
 
-def _hold_a_run(root: str, ready, release) -> None:  # type: ignore[no-untyped-def]
-    with ScratchSpace(Path(root)).run_dir("held") as folder:
-        (folder / "frame.png").write_bytes(b"x")
-        ready.set()
-        release.wait(60)
+
+def hold_a_run(root: Path) -> subprocess.Popen:
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _HOLD, str(root)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+    )
+    assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
+    return proc
 
 
 def test_only_dead_runs_are_swept(tmp_path: Path) -> None:
     scratch = ScratchSpace(tmp_path)
-    ctx = multiprocessing.get_context("fork")
-    ready_live, ready_dead, release = ctx.Event(), ctx.Event(), ctx.Event()
-    live = ctx.Process(target=_hold_a_run, args=(str(tmp_path), ready_live, release))
-    dead = ctx.Process(target=_hold_a_run, args=(str(tmp_path), ready_dead, release))
-    live.start()
-    dead.start()
+    live, dead = hold_a_run(tmp_path), hold_a_run(tmp_path)
     try:
-        assert ready_live.wait(30) and ready_dead.wait(30)
         assert len(list(tmp_path.glob("held-*/frame.png"))) == 2
         assert scratch.remove_dead() == 0  # both alive
-        os.kill(dead.pid, signal.SIGKILL)  # no finally block runs: its folder stays behind
-        dead.join(10)
+        dead.kill()  # SIGKILL: no finally block runs, its folder stays behind
+        dead.wait(10)
         assert len(list(tmp_path.glob("held-*/frame.png"))) == 2
         assert scratch.remove_dead() == 1
         assert len(list(tmp_path.glob("held-*/frame.png"))) == 1  # the live run's
         assert len(list(tmp_path.glob("*.lock"))) == 1
     finally:
-        release.set()
-        live.join(10)
+        live.communicate("done\n", timeout=30)  # the live run ends normally
     assert list(tmp_path.iterdir()) == []  # a run that ends removes its own
 
 
