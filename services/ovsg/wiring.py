@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from .common import keys
+from .common.auth import KeyRing
 from .common.encoder_client import EncoderClient
 from .common.frames import FrameLog, LocalFrameLog, RedisFrameLog
 from .common.grpc_util import GrpcServer, ServerOptions, grpc_address
@@ -44,7 +45,9 @@ log = logging.getLogger(__name__)
 
 # --- parts --------------------------------------------------------------------------------------------
 def redis_store(settings: Settings) -> RedisStore:
-    return RedisStore(settings.redis_url)
+    # Point clouds, features and thumbnails go to the data volume every role that writes or reads
+    # them mounts (query, ingestion, selection); Redis keeps records, object rows and jobs.
+    return RedisStore(settings.redis_url, blob_dir=settings.data_dir / "blobs")
 
 
 def local_store(settings: Settings) -> LocalStore:
@@ -89,7 +92,19 @@ def encoder_client(settings: Settings) -> EncoderClient:
         timeout_s=settings.grpc_timeout_s,
         crops_per_request=settings.encode_batch,
         max_in_flight=settings.encode_in_flight,
+        token=settings.internal_token,
     )
+
+
+def warn_if_open(settings: Settings, role: str) -> None:
+    """An internal gRPC port without a token answers anyone who can reach it: say so loudly."""
+    if not settings.internal_token:
+        log.warning(
+            "!!! OVSG_INTERNAL_TOKEN is not set: the %s gRPC port on %s accepts calls from anyone who "
+            "can reach it (forged FinalizeScene, free encoder time). Set the same token on every service.",
+            role,
+            settings.host,
+        )
 
 
 def server_options(settings: Settings) -> ServerOptions:
@@ -101,7 +116,9 @@ def server_options(settings: Settings) -> ServerOptions:
 
 
 def selection_client(settings: Settings) -> SelectionClient:
-    return SelectionClient(settings.selection_addr, timeout_s=settings.grpc_timeout_s)
+    return SelectionClient(
+        settings.selection_addr, timeout_s=settings.grpc_timeout_s, token=settings.internal_token
+    )
 
 
 def selection_service(settings: Settings, store: Store, encoder: EncoderAPI) -> SelectionService:
@@ -242,7 +259,8 @@ def build_encoder(settings: Settings) -> EncoderProcess:
     proc.service = encoder_service(settings)
     proc.closers.append(proc.service.close)
     address = grpc_address(settings.host, settings.encoder_port)
-    proc.server = create_server(proc.service, address, server_options(settings))
+    warn_if_open(settings, "encoder")
+    proc.server = create_server(proc.service, address, server_options(settings), settings.internal_token)
     return proc
 
 
@@ -262,7 +280,8 @@ def build_selection(settings: Settings) -> SelectionProcess:
     proc.closers.append(encoder.close)
     service = selection_service(settings, store, encoder)
     address = grpc_address(settings.host, settings.selection_port)
-    proc.server = create_server(service, address, server_options(settings))
+    warn_if_open(settings, "selection")
+    proc.server = create_server(service, address, server_options(settings), settings.internal_token)
     return proc
 
 
@@ -319,11 +338,15 @@ def build_query(settings: Settings) -> QueryProcess:
     encoder = encoder_client(settings)
     proc.closers += [store.close, jobs.close, live_jobs.close, frames.close, encoder.close]
     shared = searcher(settings, store, encoder)
+    api_keys = KeyRing.load(settings.api_keys, settings.api_keys_file)
+    if not api_keys.enabled:
+        log.warning("OVSG_API_KEYS is not set: REST and gRPC Query answer anyone, as one tenant")
     grpc_server = create_server(
         shared,
         grpc_address(settings.host, settings.grpc_port),
         server_options(settings),
-        also=[ingest_grpc.binding(store, frames)],
+        api_keys,
+        also=[ingest_grpc.binding(store, frames, api_keys)],
     )
     proc.grpc = grpc_server
 

@@ -7,9 +7,11 @@ import grpc
 import numpy as np
 import pytest
 
+from ovsg.common.auth import KeyRing
 from ovsg.common.frames import LocalFrameLog
 from ovsg.common.grpc_util import build_server
 from ovsg.common.jobs import LocalJobQueue
+from ovsg.common.keys import DEFAULT_TENANT
 from ovsg.common.schemas import LiveCamera
 from ovsg.common.store import LocalStore
 from ovsg.query import ingest_grpc
@@ -21,7 +23,7 @@ from tests.live_frames import png
 @pytest.fixture
 def ingest(tmp_path):
     store, frames = LocalStore(tmp_path / "store"), LocalFrameLog()
-    server = build_server("127.0.0.1:0", [ingest_grpc.binding(store, frames)], "query")
+    server = build_server("127.0.0.1:0", [ingest_grpc.binding(store, frames, KeyRing({}))], "query")
     server.start()
     channel = grpc.insecure_channel(f"127.0.0.1:{server.port}")
     yield store, frames, ingest_pb2_grpc.IngestStub(channel)
@@ -44,7 +46,7 @@ def _message(scene_id: str, k: int, pose=None) -> ingest_pb2.LiveFrame:
 def test_stream_frames(ingest) -> None:
     store, frames, stub = ingest
     request = LiveSceneRequest(intrinsics=LiveCamera(w=16, h=8, fx=10, fy=10, cx=8, cy=4))
-    scene_id = create_live_scene(store, LocalJobQueue(), frames, request).id
+    scene_id = create_live_scene(store, LocalJobQueue(), frames, request, DEFAULT_TENANT).id
 
     summary = stub.StreamFrames(iter([_message(scene_id, k) for k in range(3)]))
     assert (summary.accepted, summary.frames_received, summary.finished) == (3, 3, False)

@@ -36,7 +36,11 @@ class Settings(BaseSettings):
         description="gRPC target of the encoder: host:port, dns:///encoder:50051 or ipv4:h1:p1,h2:p2 "
         "(round robin over every address).",
     )
-    selection_addr: str = Field("127.0.0.1:50052", description="gRPC target of the selection service.")
+    selection_addr: str = Field(
+        "127.0.0.1:50052",
+        description="gRPC target of the selection replicas: host:port, dns:///selection:50052 or "
+        "ipv4:h1:p1,h2:p2 (each scene goes to the replica it hashes to).",
+    )
 
     # --- serving ------------------------------------------------------------------------------------
     host: str = Field("127.0.0.1", description="Address the servers bind (0.0.0.0 in containers).")
@@ -50,7 +54,21 @@ class Settings(BaseSettings):
     metrics_port: int | None = Field(
         None, ge=0, le=65535, description="Prometheus /metrics port of `ovsg encoder` (unset: off)."
     )
-    api_keys: str = Field("", description="Comma-separated API keys the REST API accepts; empty: no auth.")
+    api_keys: str = Field(
+        "",
+        description="API keys REST and gRPC Query accept, comma-separated entries tenant:key (a bare "
+        "key belongs to the tenant 'default'); empty (and no api_keys_file): no auth.",
+    )
+    api_keys_file: Path | None = Field(
+        None, description="More API key entries, one per line (a mounted Secret); '#' starts a comment."
+    )
+    internal_token: str | None = Field(
+        None,
+        description="Service token the internal gRPC services (encoder, selection) require and their "
+        "clients send (unset: they answer anyone who reaches them, with a warning at start).",
+    )
+    public_metrics: bool = Field(True, description="Serve /metrics on the REST port (off: 404).")
+    public_docs: bool = Field(True, description="Serve /docs, /redoc and /openapi.json (off: 404).")
     max_upload_mb: int = Field(2048, ge=1, description="Uploads larger than this are refused with 413.")
     max_unpack_ratio: int = Field(
         4, ge=1, description="An archive may unpack to at most this multiple of max_upload_mb (bombs)."
@@ -109,11 +127,18 @@ class Settings(BaseSettings):
     encode_in_flight: int = Field(
         4, ge=1, description="Encoder requests in flight per scene (spread over the replicas)."
     )
-    job_heartbeat_s: float = Field(30.0, gt=0, description="How often a worker says a job is alive.")
+    job_heartbeat_s: float = Field(10.0, gt=0, description="How often a worker says a job is alive.")
     job_reclaim_s: float = Field(
-        900.0, gt=0, description="A job silent this long is taken over by another worker."
+        60.0,
+        gt=0,
+        description="A job whose worker has not said it is alive for this long (it died) is taken over "
+        "by another worker; keep it several job_heartbeat_s.",
     )
-    job_max_attempts: int = Field(3, ge=1, description="A scene fails after this many transient failures.")
+    job_max_attempts: int = Field(
+        3,
+        ge=1,
+        description="A scene fails after this many attempts (transient failures, workers that died on it).",
+    )
 
     # --- live scenes (docs/live.md) -------------------------------------------------------------------
     live_update_s: float = Field(
@@ -150,10 +175,6 @@ class Settings(BaseSettings):
     def max_unpacked_bytes(self) -> int:
         """What an uploaded archive may unpack to."""
         return self.max_upload_mb * self.max_unpack_ratio << 20
-
-    @property
-    def api_key_set(self) -> frozenset[str]:
-        return frozenset(k.strip() for k in self.api_keys.split(",") if k.strip())
 
 
 @lru_cache(maxsize=1)

@@ -2,7 +2,9 @@
 
 ``RedisStore`` is used in deployments, ``LocalStore`` (a directory) by ``ovsg serve``. Both are
 exercised by the same tests. Artifacts are opaque bytes; their names and encodings live in
-``ovsg.common.artifacts`` so that writers and readers agree.
+``ovsg.common.artifacts`` so that writers and readers agree. With a ``blob_dir`` (the data volume,
+``wiring.redis_store``), RedisStore keeps the bulky artifacts (``artifacts.is_bulky``: point cloud,
+features, thumbnails) as files there and only records, object rows, graphs and the job bus in Redis.
 """
 
 from __future__ import annotations
@@ -22,8 +24,10 @@ from typing import Any
 import redis
 
 from . import keys
-from .errors import NotFound
-from .schemas import SceneRecord
+from .artifacts import is_bulky
+from .errors import Conflict, NotFound
+from .keys import DEFAULT_TENANT
+from .schemas import SceneRecord, SceneStatus
 
 log = logging.getLogger(__name__)
 
@@ -79,15 +83,21 @@ class Store(abc.ABC):
         rec = self.require_scene(scene_id)
         data = rec.model_dump()
         data.update(fields)
-        data["updated_at"] = time.time()
+        data["updated_at"] = next_version(rec.updated_at)
         new = SceneRecord.model_validate(data)
         self.put_scene(new)
         return new
 
     # --- artifacts -----------------------------------------------------------------------------
     @abc.abstractmethod
-    def put_artifacts(self, scene_id: str, artifacts: dict[str, bytes]) -> None:
-        """Write several artifacts at once (atomically in Redis)."""
+    def put_artifacts(
+        self, scene_id: str, artifacts: dict[str, bytes], *, expect: SceneStatus | None = None
+    ) -> None:
+        """Write several artifacts at once (atomically in Redis) and move the record's
+        ``updated_at`` on, which is what every cache of the scene keys on (query replicas that
+        missed the change feed see the new version). With ``expect``, the write is refused unless
+        the record exists and has that status (checked atomically with the write): a finalize for
+        a ready or unknown scene must not replace its objects."""
 
     @abc.abstractmethod
     def get_artifact(self, scene_id: str, name: str) -> bytes | None: ...
@@ -103,21 +113,25 @@ class Store(abc.ABC):
     def delete_scene(self, scene_id: str) -> bool:
         """Remove everything of a scene; False when it did not exist."""
 
-    # --- registered prompt lists (not per scene) --------------------------------------------
+    # --- registered prompt lists (per tenant, not per scene) -----------------------------------
     @abc.abstractmethod
-    def create_prompt_list(self, name: str, labels: list[str]) -> bool:
-        """Store a new list; False (and nothing written) when ``name`` is already taken."""
+    def create_prompt_list(self, name: str, labels: list[str], tenant: str = DEFAULT_TENANT) -> bool:
+        """Store a new list of ``tenant``; False (and nothing written) when ``name`` is taken."""
 
     @abc.abstractmethod
-    def get_prompt_list(self, name: str) -> list[str] | None: ...
+    def get_prompt_list(self, name: str, tenant: str = DEFAULT_TENANT) -> list[str] | None: ...
 
     @abc.abstractmethod
-    def list_prompt_lists(self) -> list[str]:
-        """Names of the registered lists, sorted."""
+    def list_prompt_lists(self, tenant: str = DEFAULT_TENANT) -> list[str]:
+        """Names of the tenant's registered lists, sorted."""
 
     @abc.abstractmethod
-    def delete_prompt_list(self, name: str) -> bool:
-        """False when there was no such list."""
+    def delete_prompt_list(self, name: str, tenant: str = DEFAULT_TENANT) -> bool:
+        """False when the tenant had no such list."""
+
+    def prompt_lookup(self, tenant: str) -> Callable[[str], list[str] | None]:
+        """``get_prompt_list`` of one tenant (what '@name' in a scene's params resolves against)."""
+        return lambda name: self.get_prompt_list(name, tenant)
 
     @abc.abstractmethod
     def changes(self) -> ChangeFeed:
@@ -128,6 +142,29 @@ class Store(abc.ABC):
 
     def close(self) -> None:  # noqa: B027 - optional hook
         pass
+
+
+def next_version(previous: float) -> float:
+    """A record's next ``updated_at``: now, but always after ``previous`` (clocks of different
+    hosts disagree, and caches compare versions for equality)."""
+    return max(time.time(), previous + 1e-6)
+
+
+def bumped(record: SceneRecord) -> SceneRecord:
+    return record.model_copy(update={"updated_at": next_version(record.updated_at)})
+
+
+def check_expected(scene_id: str, record: SceneRecord | None, expect: SceneStatus | None) -> None:
+    """Refuse a write that expects the scene in status ``expect`` (None: any, or none)."""
+    if expect is None:
+        return
+    if record is None:
+        raise NotFound(f"scene {scene_id!r} does not exist: refusing to write its artifacts")
+    if record.status is not expect:
+        raise Conflict(
+            f"scene {scene_id!r} is {record.status.value}, not {expect.value}: "
+            "refusing to write its artifacts"
+        )
 
 
 class RedisChangeFeed(ChangeFeed):
@@ -174,9 +211,21 @@ class RedisChangeFeed(ChangeFeed):
             self._stop.wait(self.RETRY_S)
 
 
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write to a temporary name beside ``path`` and rename: a reader never sees half a file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
+    with os.fdopen(fd, "wb") as f:
+        f.write(data)
+    os.replace(tmp, path)
+
+
 class RedisStore(Store):
-    def __init__(self, url: str):
+    def __init__(self, url: str, blob_dir: str | os.PathLike[str] | None = None):
+        """``blob_dir``: a folder every process of the deployment shares (the data volume) for the
+        bulky artifacts; None keeps every artifact in Redis."""
         self.url = url
+        self.blob_dir = Path(blob_dir) if blob_dir is not None else None
         # Any: redis-py types every reply as bytes | str | Awaitable; this client returns bytes.
         self.r: Any = redis.Redis.from_url(url)
         self._feed: RedisChangeFeed | None = None
@@ -214,16 +263,48 @@ class RedisStore(Store):
         raws = self.r.mget([keys.scene_record(i) for i in ids])
         return [SceneRecord.model_validate_json(raw) for raw in raws if raw]
 
-    def put_artifacts(self, scene_id: str, artifacts: dict[str, bytes]) -> None:
-        pipe = self.r.pipeline(transaction=True)
-        for name, data in artifacts.items():
-            pipe.set(keys.scene_artifact(scene_id, name), data)
-            pipe.sadd(keys.scene_artifact_index(scene_id), name)
-        pipe.publish(keys.SCENE_CHANGES, scene_id)
-        pipe.execute()
+    def put_artifacts(
+        self, scene_id: str, artifacts: dict[str, bytes], *, expect: SceneStatus | None = None
+    ) -> None:
+        record_key = keys.scene_record(scene_id)
+        names = {name: keys.scene_artifact(scene_id, name) for name in artifacts}
+        files = {name: self._blob_path(scene_id, name) for name in artifacts if self._is_file(name)}
+
+        def write(pipe: Any) -> None:
+            # WATCH (redis-py's transaction()): the record checked here is the one the write
+            # replaces; a concurrent change of it makes EXEC fail and this run again.
+            raw = pipe.get(record_key)
+            record = SceneRecord.model_validate_json(raw) if raw else None
+            check_expected(scene_id, record, expect)  # before any file is replaced
+            for name, path in files.items():
+                write_atomic(path, artifacts[name])
+            pipe.multi()
+            for name, data in artifacts.items():
+                if name in files:
+                    pipe.delete(names[name])  # a copy from before blobs moved to files
+                else:
+                    pipe.set(names[name], data)
+                pipe.sadd(keys.scene_artifact_index(scene_id), name)
+            if record is not None:
+                pipe.set(record_key, bumped(record).model_dump_json())
+            pipe.publish(keys.SCENE_CHANGES, scene_id)
+
+        self.r.transaction(write, record_key)
 
     def get_artifact(self, scene_id: str, name: str) -> bytes | None:
+        if self._is_file(name):
+            try:
+                return self._blob_path(scene_id, name).read_bytes()
+            except FileNotFoundError:
+                pass  # written before blobs moved to files: in Redis, if anywhere
         return self.r.get(keys.scene_artifact(scene_id, name))
+
+    def _is_file(self, name: str) -> bool:
+        return self.blob_dir is not None and is_bulky(name)
+
+    def _blob_path(self, scene_id: str, name: str) -> Path:
+        assert self.blob_dir is not None
+        return self.blob_dir / "scenes" / keys.check_scene_id(scene_id) / keys.check_artifact_name(name)
 
     def list_artifacts(self, scene_id: str) -> list[str]:
         return sorted(n.decode() for n in self.r.smembers(keys.scene_artifact_index(scene_id)))
@@ -236,6 +317,8 @@ class RedisStore(Store):
         pipe.delete(keys.scene_artifact_index(scene_id))
         pipe.publish(keys.SCENE_CHANGES, scene_id)
         pipe.execute()
+        if self.blob_dir is not None:
+            shutil.rmtree(self.blob_dir / "scenes" / keys.check_scene_id(scene_id), ignore_errors=True)
 
     def delete_scene(self, scene_id: str) -> bool:
         existed = self.r.exists(keys.scene_record(scene_id)) > 0
@@ -247,18 +330,19 @@ class RedisStore(Store):
         pipe.execute()
         return existed
 
-    def create_prompt_list(self, name: str, labels: list[str]) -> bool:
-        return bool(self.r.hsetnx(keys.PROMPT_LISTS, keys.check_prompt_list_name(name), json.dumps(labels)))
+    def create_prompt_list(self, name: str, labels: list[str], tenant: str = DEFAULT_TENANT) -> bool:
+        field = keys.check_prompt_list_name(name)
+        return bool(self.r.hsetnx(keys.prompt_lists(tenant), field, json.dumps(labels)))
 
-    def get_prompt_list(self, name: str) -> list[str] | None:
-        raw = self.r.hget(keys.PROMPT_LISTS, keys.check_prompt_list_name(name))
+    def get_prompt_list(self, name: str, tenant: str = DEFAULT_TENANT) -> list[str] | None:
+        raw = self.r.hget(keys.prompt_lists(tenant), keys.check_prompt_list_name(name))
         return json.loads(raw) if raw is not None else None
 
-    def list_prompt_lists(self) -> list[str]:
-        return sorted(n.decode() for n in self.r.hkeys(keys.PROMPT_LISTS))
+    def list_prompt_lists(self, tenant: str = DEFAULT_TENANT) -> list[str]:
+        return sorted(n.decode() for n in self.r.hkeys(keys.prompt_lists(tenant)))
 
-    def delete_prompt_list(self, name: str) -> bool:
-        return bool(self.r.hdel(keys.PROMPT_LISTS, keys.check_prompt_list_name(name)))
+    def delete_prompt_list(self, name: str, tenant: str = DEFAULT_TENANT) -> bool:
+        return bool(self.r.hdel(keys.prompt_lists(tenant), keys.check_prompt_list_name(name)))
 
 
 class LocalStore(Store):
@@ -283,15 +367,8 @@ class LocalStore(Store):
     def _scene_dir(self, scene_id: str) -> Path:
         return self.root / "scenes" / keys.check_scene_id(scene_id)
 
-    def _write_atomic(self, path: Path, data: bytes) -> None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-
     def put_scene(self, record: SceneRecord) -> None:
-        self._write_atomic(self._scene_dir(record.id) / "record.json", record.model_dump_json().encode())
+        write_atomic(self._scene_dir(record.id) / "record.json", record.model_dump_json().encode())
         self._feed.notify(record.id)
 
     def get_scene(self, scene_id: str) -> SceneRecord | None:
@@ -312,10 +389,17 @@ class LocalStore(Store):
     def _artifact_path(self, scene_id: str, name: str) -> Path:
         return self._scene_dir(scene_id) / "artifacts" / keys.check_artifact_name(name)
 
-    def put_artifacts(self, scene_id: str, artifacts: dict[str, bytes]) -> None:
+    def put_artifacts(
+        self, scene_id: str, artifacts: dict[str, bytes], *, expect: SceneStatus | None = None
+    ) -> None:
+        paths = {name: self._artifact_path(scene_id, name) for name in artifacts}
         with self._lock:
+            record = self.get_scene(scene_id)
+            check_expected(scene_id, record, expect)
             for name, data in artifacts.items():
-                self._write_atomic(self._artifact_path(scene_id, name), data)
+                write_atomic(paths[name], data)
+            if record is not None:
+                self.put_scene(bumped(record))
         self._feed.notify(scene_id)
 
     def get_artifact(self, scene_id: str, name: str) -> bytes | None:
@@ -345,11 +429,16 @@ class LocalStore(Store):
         self._feed.notify(scene_id)
         return existed
 
-    def _prompt_list_path(self, name: str) -> Path:
-        return self.root / "prompt-lists" / f"{keys.check_prompt_list_name(name)}.json"
+    def _prompt_list_dir(self, tenant: str) -> Path:
+        # The default tenant keeps the folder lists had before tenants existed.
+        base = self.root / "prompt-lists"
+        return base if tenant == DEFAULT_TENANT else base / "tenants" / keys.check_tenant(tenant)
 
-    def create_prompt_list(self, name: str, labels: list[str]) -> bool:
-        path = self._prompt_list_path(name)
+    def _prompt_list_path(self, name: str, tenant: str) -> Path:
+        return self._prompt_list_dir(tenant) / f"{keys.check_prompt_list_name(name)}.json"
+
+    def create_prompt_list(self, name: str, labels: list[str], tenant: str = DEFAULT_TENANT) -> bool:
+        path = self._prompt_list_path(name, tenant)
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-")
         with os.fdopen(fd, "wb") as f:
@@ -362,19 +451,19 @@ class LocalStore(Store):
         finally:
             os.unlink(tmp)
 
-    def get_prompt_list(self, name: str) -> list[str] | None:
+    def get_prompt_list(self, name: str, tenant: str = DEFAULT_TENANT) -> list[str] | None:
         try:
-            return json.loads(self._prompt_list_path(name).read_bytes())
+            return json.loads(self._prompt_list_path(name, tenant).read_bytes())
         except FileNotFoundError:
             return None
 
-    def list_prompt_lists(self) -> list[str]:
-        base = self.root / "prompt-lists"
+    def list_prompt_lists(self, tenant: str = DEFAULT_TENANT) -> list[str]:
+        base = self._prompt_list_dir(tenant)
         return sorted(p.stem for p in base.glob("*.json")) if base.exists() else []
 
-    def delete_prompt_list(self, name: str) -> bool:
+    def delete_prompt_list(self, name: str, tenant: str = DEFAULT_TENANT) -> bool:
         try:
-            self._prompt_list_path(name).unlink()
+            self._prompt_list_path(name, tenant).unlink()
             return True
         except FileNotFoundError:
             return False

@@ -19,11 +19,10 @@ upload of the same frames would.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
-import shutil
-import tempfile
 import threading
 import time
 import uuid
@@ -52,6 +51,7 @@ from ..core.fusion import ReducedFrame, VoxelAccumulator, backproject
 from ..core.strategies import SceneAccumulator, ViewBatch
 from ..core.views import associate_views
 from .pipeline import Progress, SceneCancelled, ScenePipeline
+from .scratch import ScratchSpace
 
 log = logging.getLogger(__name__)
 
@@ -161,10 +161,11 @@ class LiveSession:
         encoder: EncoderAPI,
         pipeline: ScenePipeline,
         config: LiveConfig,
-        scratch_dir: Path,
+        folder: Path,
         cancel: threading.Event | None = None,
         worker: str = "",
     ):
+        """``folder``: an empty scratch folder of this run, which the caller removes."""
         self.scene_id, self.setup, self.params = scene_id, setup, params
         self.worker = worker  # the consumer mapping the scene, shown in its stats
         self.store, self.frames, self.encoder, self.pipeline = store, frames, encoder, pipeline
@@ -172,8 +173,7 @@ class LiveSession:
         self.cancel = cancel or threading.Event()
         cam = setup.camera
         self.K = pinhole(cam.fx, cam.fy, cam.cx, cam.cy)
-        scratch_dir.mkdir(parents=True, exist_ok=True)
-        self.folder = Path(tempfile.mkdtemp(prefix=f"live-{scene_id}-", dir=scratch_dir))
+        self.folder = folder
         (self.folder / "results").mkdir()
         # As stages.fuse builds it, so that the last finish is the upload's computation.
         self.acc = VoxelAccumulator(params.voxel_size, max(stages.PROVENANCE_BLOCK_M, params.voxel_size))
@@ -228,7 +228,6 @@ class LiveSession:
         finally:
             self._stop_updater(updater)
             self._pool.shutdown()
-            shutil.rmtree(self.folder, ignore_errors=True)
 
     def _stop_updater(self, updater: threading.Thread) -> None:
         self._stop_updates.set()
@@ -330,7 +329,8 @@ class LiveSession:
             ),
             **thumbs,
         }
-        self.store.put_artifacts(self.scene_id, out)
+        # Only while live: a scene deleted or finished meanwhile keeps what it has.
+        self.store.put_artifacts(self.scene_id, out, expect=SceneStatus.live)
         self._map = _MapState(keys, point_ids, next_id, self._map.thumbnails)
         self._mapped = mapped
         self._n_objects, self._n_points = len(nodes), len(cloud.points)
@@ -503,7 +503,8 @@ class LiveWorker:
             encoder,
             pipeline,
         )
-        self.config, self.scratch_dir = config, Path(scratch_dir)
+        # Run folders with a lock beside them, so a dead worker's are swept (ingestion/scratch.py).
+        self.config, self.scratch = config, ScratchSpace(Path(scratch_dir))
         self.consumer = consumer or f"live-{os.uname().nodename}-{os.getpid()}"
         self.heartbeat_s = heartbeat_s
         self._stop = threading.Event()
@@ -548,6 +549,8 @@ class LiveWorker:
         beat = threading.Event()
         heart = threading.Thread(target=self._heartbeat, args=(delivery.id, beat), daemon=True)
         heart.start()
+        run_dir = contextlib.ExitStack()
+        folder = run_dir.enter_context(self.scratch.run_dir(f"live-{scene_id}"))
         session = LiveSession(
             scene_id,
             setup,
@@ -557,7 +560,7 @@ class LiveWorker:
             self.encoder,
             self.pipeline,
             self.config,
-            self.scratch_dir,
+            folder,
             cancel=self._stop,
             worker=self.consumer,
         )
@@ -586,6 +589,7 @@ class LiveWorker:
                 log.info("live scene %s ready: %d frames", scene_id, stats.get("frames_integrated", 0))
         finally:
             beat.set()
+            run_dir.close()
         self.frames.delete(scene_id)
         self.jobs.ack(delivery.id)
 

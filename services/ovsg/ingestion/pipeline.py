@@ -7,8 +7,6 @@ Each stage reports progress through ``Progress``; any failure leaves only the sc
 from __future__ import annotations
 
 import logging
-import shutil
-import tempfile
 import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -18,9 +16,10 @@ from pathlib import Path
 import numpy as np
 
 from ..common import artifacts
+from ..common.errors import SceneNotBegun
 from ..common.interfaces import EncoderAPI, SelectedView, SelectionAPI, ViewRef
 from ..common.prompts import default_entropy_prompts, default_label_prompts
-from ..common.schemas import ResumePoint, SceneParams, Stage
+from ..common.schemas import ResumePoint, SceneParams, SceneStatus, Stage
 from ..common.store import Store
 from ..core import stages
 from ..core.archive import extract_archive
@@ -30,8 +29,12 @@ from ..core.datasets.base import Frame, RGBDDataset
 from ..core.fusion import FusedCloud
 from ..core.segmentation import Segmentation
 from ..core.stages import FramePlan
+from .scratch import ScratchSpace
 
 log = logging.getLogger(__name__)
+
+# Times a scene's views are sent to selection again after it lost them (restarts mid-scene).
+SELECTION_RESTARTS = 3
 
 # Share of the overall progress bar given to each stage.
 _STAGE_SPAN = {
@@ -111,7 +114,7 @@ class ScenePipeline:
         self.store = store
         self.encoder = encoder
         self.selection = selection
-        self.scratch_dir = Path(scratch_dir)
+        self.scratch = ScratchSpace(scratch_dir)
         self.max_unpacked_bytes = max_unpacked_bytes
         self.config = config or PipelineConfig()
 
@@ -129,16 +132,12 @@ class ScenePipeline:
         encoding; the stages before are run again (they are deterministic) and only the crop
         batches selection does not hold yet are encoded."""
         progress = Progress(self.store, scene_id, cancel=cancel)
-        self.scratch_dir.mkdir(parents=True, exist_ok=True)
-        work = Path(tempfile.mkdtemp(prefix=f"{scene_id}-", dir=self.scratch_dir))
-        try:
+        with self.scratch.run_dir(scene_id) as work:  # removed afterwards, or at the next start
             started = time.perf_counter()
             progress.enter(Stage.loading)
             root = extract_archive(Path(upload_path), work / "unpacked", self.max_unpacked_bytes)
             dataset = open_dataset(root, fmt)
             return self.run_dataset(scene_id, dataset, params, progress, resume=resume, started=started)
-        finally:
-            shutil.rmtree(work, ignore_errors=True)
 
     def run_dataset(
         self,
@@ -178,22 +177,34 @@ class ScenePipeline:
                 seconds_segmenting=round(time.perf_counter() - t, 3),
             )
 
-            t = time.perf_counter()
-            progress.enter(Stage.encoding)
-            n_views, resumed = self._encode(scene_id, dataset, plan, cloud, seg, params, progress, resume)
-            stats.update(n_views=n_views, seconds_encoding=round(time.perf_counter() - t, 3))
-            if resumed:
-                stats["n_views_resumed"] = resumed
-
-            t = time.perf_counter()
-            progress.enter(Stage.finalizing)
             geometry = stages.object_geometry(cloud.points, seg.labels, seg.n_segments)
-            selected = self.selection.finalize_scene(scene_id, geometry)
+            for restart in range(SELECTION_RESTARTS + 1):
+                try:
+                    t = time.perf_counter()
+                    progress.enter(Stage.encoding)
+                    n_views, resumed = self._encode(
+                        scene_id, dataset, plan, cloud, seg, params, progress, resume
+                    )
+                    stats.update(n_views=n_views, seconds_encoding=round(time.perf_counter() - t, 3))
+                    if resumed:
+                        stats["n_views_resumed"] = resumed
+                    t = time.perf_counter()
+                    progress.enter(Stage.finalizing)
+                    selected = self.selection.finalize_scene(scene_id, geometry)
+                    break
+                except SceneNotBegun:
+                    # The selection replica restarted (or was replaced) and lost the scene: what
+                    # it needs is the views again, so begin it and encode them once more.
+                    if restart == SELECTION_RESTARTS:
+                        raise
+                    log.warning("scene %s: selection lost its state; encoding the views again", scene_id)
+                    stats["selection_restarts"] = restart + 1
+                    resume = None
             thumbs = self._thumbnails(dataset, plan, cloud, selected)
             thumbs[artifacts.POINTCLOUD] = artifacts.encode_ply(cloud.points, cloud.colors, seg.labels)
             graph = stages.scene_graph(dataset, plan, cloud.points, seg.labels)
             thumbs[artifacts.GRAPH] = artifacts.encode_graph(graph)
-            self.store.put_artifacts(scene_id, thumbs)
+            self.store.put_artifacts(scene_id, thumbs, expect=SceneStatus.running)
             stats.update(
                 n_objects=len(geometry),
                 n_edges=len(graph.edges),
@@ -204,13 +215,13 @@ class ScenePipeline:
             return stats
         except SceneCancelled as e:
             if e.resume is None:  # handed back before selection held anything of it
-                self._drop_selection_state(scene_id)
+                self.drop_selection_state(scene_id)
             raise
         except BaseException:
-            self._drop_selection_state(scene_id)
+            self.drop_selection_state(scene_id)
             raise
 
-    def _drop_selection_state(self, scene_id: str) -> None:
+    def drop_selection_state(self, scene_id: str) -> None:
         try:
             self.selection.drop_scene(scene_id)
         except Exception:  # best effort: selection also expires idle scenes on its own

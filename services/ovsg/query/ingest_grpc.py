@@ -8,19 +8,21 @@ from collections.abc import Iterator
 import grpc
 
 from ..common import keys
+from ..common.auth import API_KEY_METADATA, KeyRing, metadata_value
 from ..common.errors import InvalidInput
 from ..common.frames import FrameLog
 from ..common.grpc_util import ServiceBinding, map_errors
 from ..common.store import Store
 from ..v1 import ingest_pb2, ingest_pb2_grpc
 from .live import check_frame, live_setup
+from .scope import Caller
 
 SERVICE_NAME = "ovsg.v1.Ingest"
 
 
 class IngestServicer(ingest_pb2_grpc.IngestServicer):
-    def __init__(self, store: Store, frames: FrameLog):
-        self.store, self.frames = store, frames
+    def __init__(self, store: Store, frames: FrameLog, keys: KeyRing):
+        self.store, self.frames, self.keys = store, frames, keys
 
     @map_errors
     def StreamFrames(
@@ -31,7 +33,8 @@ class IngestServicer(ingest_pb2_grpc.IngestServicer):
         for k, message in enumerate(request_iterator):
             if setup is None:
                 scene_id = keys.check_scene_id(message.scene_id)
-                setup = live_setup(self.store, self.frames, scene_id)
+                key = metadata_value(context.invocation_metadata(), API_KEY_METADATA)
+                setup = live_setup(self.store, self.frames, scene_id, Caller(self.keys.tenant(key)))
             elif message.scene_id not in ("", scene_id):
                 raise InvalidInput(f"frame {k}: scene_id: one call streams one scene ({scene_id})")
             if message.finish:
@@ -56,7 +59,8 @@ class IngestServicer(ingest_pb2_grpc.IngestServicer):
         )
 
 
-def binding(store: Store, frames: FrameLog) -> ServiceBinding:
+def binding(store: Store, frames: FrameLog, keys: KeyRing) -> ServiceBinding:
+    """``keys``: those of the Query server it shares a port with (its tenant scopes the scene)."""
     return ServiceBinding(
-        ingest_pb2_grpc.add_IngestServicer_to_server, IngestServicer(store, frames), SERVICE_NAME
+        ingest_pb2_grpc.add_IngestServicer_to_server, IngestServicer(store, frames, keys), SERVICE_NAME
     )

@@ -21,9 +21,11 @@ from pydantic import BaseModel, ConfigDict, Field
 from ..common.errors import Conflict, InvalidInput
 from ..common.frames import FrameLog, FrameMeta, LiveFrame, LiveSetup
 from ..common.jobs import JobQueue
+from ..common.limits import check_image_size
 from ..common.schemas import IngestJob, LiveCamera, SceneParams, SceneRecord, SceneStatus
 from ..common.store import Store
 from ..core.datasets.base import check_pose
+from .scope import Caller, require_scene
 from .uploads import check_prompt_lists_exist
 
 _DEPTH_MODES = ("I;16", "I;16B", "I;16L", "I")
@@ -52,16 +54,19 @@ class FramesAccepted(BaseModel):
 
 
 def create_live_scene(
-    store: Store, jobs: JobQueue, frames: FrameLog, request: LiveSceneRequest
+    store: Store, jobs: JobQueue, frames: FrameLog, request: LiveSceneRequest, tenant: str
 ) -> SceneRecord:
-    """Record the scene as live, open its frame log and put its job on the live bus."""
-    check_prompt_lists_exist(store, request.params)
+    """Record the scene as live (``tenant``'s), open its frame log and put its job on the live
+    bus."""
+    check_image_size(request.intrinsics.w, request.intrinsics.h, "the camera")
+    check_prompt_lists_exist(store, request.params, tenant)
     scene_id = uuid.uuid4().hex
     record = SceneRecord(
         id=scene_id,
         name=request.name.strip() or "live",
         status=SceneStatus.live,
         format="live",
+        tenant=tenant,
         params=request.params,
         stats={"frames_received": 0, "frames_integrated": 0},
     )
@@ -76,9 +81,10 @@ def create_live_scene(
     return record
 
 
-def live_setup(store: Store, frames: FrameLog, scene_id: str) -> LiveSetup:
-    """The camera of a scene that takes frames; 404 unknown, 409 when it is not (or no more) live."""
-    record = store.require_scene(scene_id)
+def live_setup(store: Store, frames: FrameLog, scene_id: str, caller: Caller) -> LiveSetup:
+    """The camera of a scene that takes frames; 404 unknown (or another tenant's), 409 when it is
+    not (or no more) live."""
+    record = require_scene(store, caller, scene_id)
     setup = frames.setup(scene_id) if record.status is SceneStatus.live else None
     if setup is None:
         raise Conflict(f"scene {scene_id!r} is {record.status.value}, not live: it takes no frames")

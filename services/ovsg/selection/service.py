@@ -13,8 +13,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..common import artifacts, keys
-from ..common.errors import Conflict, InvalidInput
+from ..common.errors import Conflict, InvalidInput, SceneNotBegun
 from ..common.interfaces import EncoderAPI, ObjectGeometry, SelectedView, ViewRef
+from ..common.keys import DEFAULT_TENANT
 from ..common.prompts import (
     DEFAULT_TEMPLATE,
     PromptListLookup,
@@ -23,7 +24,7 @@ from ..common.prompts import (
     prompt_text,
     resolve_prompts,
 )
-from ..common.schemas import BestView, ObjectNode
+from ..common.schemas import BestView, ObjectNode, SceneStatus
 from ..common.store import Store
 from ..core.entropy import cosine, l2_normalise, view_stats
 from ..core.strategies import DEFAULT_STRATEGY, ObjectSelection, SceneAccumulator, ViewBatch
@@ -95,8 +96,9 @@ class SelectionService:
         accumulator = SceneAccumulator(strategy)
         info = self.encoder.info()
         model = self.model_name or info.name
-        # '@name' entries may name lists registered in the store (POST /v1/prompt-lists).
-        lookup = self.store.get_prompt_list
+        # '@name' entries may name lists the scene's tenant registered (POST /v1/prompt-lists).
+        record = self.store.get_scene(scene_id)
+        lookup = self.store.prompt_lookup(record.tenant if record is not None else DEFAULT_TENANT)
         entropy_list = _prompt_list(entropy_prompts, default_entropy_prompts(model), "entropy", lookup)
         label_list = _prompt_list(label_prompts, default_label_prompts(model), "label", lookup)
         scene = _Scene(
@@ -119,6 +121,8 @@ class SelectionService:
         if old is not None:
             with old.lock:
                 old.closed = True
+        log.info("scene %s begun (%s, %d entropy and %d label prompts)", scene_id, accumulator.strategy,
+                 len(entropy_list), len(label_list))  # fmt: skip
         return 0
 
     def add_views(self, scene_id: str, views: Sequence[ViewRef], features: np.ndarray) -> int:
@@ -172,6 +176,9 @@ class SelectionService:
                     artifacts.OBJECTS: artifacts.encode_objects(nodes),
                     artifacts.FEATURES: artifacts.encode_matrix(features.astype(np.float32)),
                 },
+                # Only the scene's ingestion job writes its objects: never a ready, failed or
+                # unknown scene (a stray or forged FinalizeScene would replace a scene's objects).
+                expect=SceneStatus.running,
             )
             scene.closed = True
         self._forget(scene_id, scene)
@@ -196,8 +203,8 @@ class SelectionService:
     def _scene(self, scene_id: str) -> _Scene:
         with self._lock:
             scene = self._scenes.get(scene_id)
-        if scene is None:
-            raise Conflict(f"scene {scene_id} was not begun")
+        if scene is None:  # never begun here, or this process restarted since
+            raise SceneNotBegun(f"scene {scene_id} was not begun")
         return scene
 
     def _forget(self, scene_id: str, scene: _Scene) -> None:

@@ -9,7 +9,7 @@ from starlette.datastructures import UploadFile
 from ...common.errors import Conflict, InvalidInput, TooLarge
 from ...common.frames import FrameLog, LiveFrame
 from ...common.jobs import JobQueue
-from ..deps import Context, QueryContext
+from ..deps import CallerDep, Context, QueryContext
 from ..live import (
     FramesAccepted,
     LiveSceneCreated,
@@ -58,10 +58,12 @@ def _parts(ctx: QueryContext) -> tuple[FrameLog, JobQueue]:
 
 
 @router.post("/live", status_code=201, response_model=LiveSceneCreated)
-def create_live(body: LiveSceneRequest, response: Response, ctx: Context) -> LiveSceneCreated:
+def create_live(
+    body: LiveSceneRequest, response: Response, ctx: Context, caller: CallerDep
+) -> LiveSceneCreated:
     """Open a live scene: then POST its frames, query it while it grows, POST finish."""
     frames, jobs = _parts(ctx)
-    record = create_live_scene(ctx.store, jobs, frames, body)
+    record = create_live_scene(ctx.store, jobs, frames, body, caller.tenant)
     response.headers["Location"] = f"/v1/scenes/{record.id}"
     return LiveSceneCreated(id=record.id, status=record.status)
 
@@ -77,14 +79,14 @@ async def _bytes(value: str | UploadFile) -> bytes:
 
 
 @router.post("/{scene_id}/frames", status_code=202, response_model=FramesAccepted, openapi_extra=_FRAMES_BODY)
-async def post_frames(scene_id: str, request: Request, ctx: Context) -> FramesAccepted:
+async def post_frames(scene_id: str, request: Request, ctx: Context, caller: CallerDep) -> FramesAccepted:
     """Frames, in order; all of a request are taken or none (400 naming the frame and field)."""
     frames, _ = _parts(ctx)
     limit = ctx.settings.live_max_request_mb << 20
     declared = request.headers.get("content-length", "")
     if declared.isdigit() and int(declared) > limit:
         raise TooLarge(f"a frames request may have at most {ctx.settings.live_max_request_mb} MiB")
-    setup = await run_in_threadpool(live_setup, ctx.store, frames, scene_id)
+    setup = await run_in_threadpool(live_setup, ctx.store, frames, scene_id, caller)
     n_parts = MAX_FRAMES_PER_REQUEST * len(FRAME_FIELDS)
     async with request.form(max_files=n_parts, max_fields=n_parts) as form:
         unknown = sorted(set(form.keys()) - set(FRAME_FIELDS))
@@ -120,9 +122,9 @@ async def post_frames(scene_id: str, request: Request, ctx: Context) -> FramesAc
 
 
 @router.post("/{scene_id}/finish", status_code=202, response_model=FramesAccepted)
-def finish(scene_id: str, ctx: Context) -> FramesAccepted:
+def finish(scene_id: str, ctx: Context, caller: CallerDep) -> FramesAccepted:
     """No more frames: the scene's remaining work runs and it ends ready (or failed)."""
     frames, _ = _parts(ctx)
-    live_setup(ctx.store, frames, scene_id)
+    live_setup(ctx.store, frames, scene_id, caller)
     received = frames.finish(scene_id)
     return FramesAccepted(id=scene_id, accepted=0, frames_received=received)
