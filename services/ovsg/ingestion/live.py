@@ -315,6 +315,7 @@ class LiveSession:
         if len(cloud.points) < self.params.knn + 1:
             return
         seg = stages.segment(cloud, self.params)
+        self._give_way()
         ids, next_id = stable_ids(self._map, keys, seg.labels, seg.n_segments)
         if self._selection is None:
             self._selection = _Selection(self.encoder, self.params, self.store, self.config.prompt_template)
@@ -339,6 +340,11 @@ class LiveSession:
         log.debug(
             "live scene %s: map of %d frames, %d objects, %d views", self.scene_id, mapped, len(nodes), views
         )
+
+    def _give_way(self) -> None:
+        """Abandon the update when the session ends: the finish waits for this thread."""
+        if self._stop_updates.is_set():
+            raise _UpdateAbandoned()
 
     def _encode_views(
         self, cloud, labels: np.ndarray, ids: np.ndarray, fresh: list[tuple[int, Frame]]
@@ -365,8 +371,7 @@ class LiveSession:
                 by_view[(stable, frame.index)] = frame
         all_crops = np.concatenate(crops)
         for start in range(0, len(views), self.config.encode_batch):
-            if self._stop_updates.is_set():  # the finish waits for this thread: give way at once
-                raise _UpdateAbandoned()
+            self._give_way()
             stop = start + self.config.encode_batch
             self._selection.add(views[start:stop], self.encoder.encode_images(all_crops[start:stop]))
         return len(views), by_view
