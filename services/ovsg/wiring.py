@@ -53,6 +53,7 @@ def redis_jobs(settings: Settings) -> RedisJobQueue:
 
 
 def encoder_service(settings: Settings) -> EncoderService:
+    from .encoder.models import ClipOptions, parse_buckets
     from .encoder.service import EncoderService
 
     return EncoderService(
@@ -64,6 +65,12 @@ def encoder_service(settings: Settings) -> EncoderService:
         precision=settings.precision,
         text_cache_size=settings.text_cache_size,
         redis_url=settings.redis_url if settings.text_cache_shared else None,
+        options=ClipOptions(
+            compile=settings.encoder_compile,
+            batch_buckets=parse_buckets(settings.encoder_batch_buckets),
+            channels_last=settings.encoder_channels_last,
+            sdpa_backend=settings.encoder_sdpa_backend,
+        ),
     )
 
 

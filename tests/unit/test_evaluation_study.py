@@ -18,7 +18,7 @@ from ovsg.core.strategies import STRATEGIES
 from ovsg.evaluation import cli as evaluation_cli
 from ovsg.evaluation.replica_gt import GroundTruth
 from ovsg.evaluation.study import STRATEGY_TITLES, PromptEmbeddings, classification_study, object_gt_classes
-from ovsg.evaluation.study_cli import format_table
+from ovsg.evaluation.study_cli import format_table, run_title
 from ovsg.evaluation.views import gt_segments
 
 LABELS = ["red", "green", "blue"]
@@ -113,11 +113,13 @@ def test_ground_truth_segments_are_the_nearest_vertex_objects() -> None:
     np.testing.assert_array_equal(gt_segments(points, _ground_truth()), [2, 0, -1, 2, 1])
 
 
-def test_table_has_a_row_per_strategy_and_a_column_per_crop_scale() -> None:
+def test_table_has_a_row_per_strategy_and_a_column_per_run() -> None:
     scores = _study()
-    table = format_table([(1.0, scores), (1.5, scores)])
+    assert run_title(1.0, 16, several_budgets=False) == "crop 1"
+    assert run_title(1.5, None, several_budgets=True) == "crop 1.5 views all"
+    table = format_table([(run_title(1.0, 8, True), scores), (run_title(1.5, None, True), scores)])
     lines = table.splitlines()
-    assert lines[0].split() == ["accuracy", "%", "crop", "1", "crop", "1.5"]
+    assert lines[0].split() == ["accuracy", "%", "crop", "1", "views", "8", "crop", "1.5", "views", "all"]
     assert len(lines) == 1 + 4 + len(STRATEGIES)
     row = {line.rsplit(None, 2)[0].strip(): line.split()[-2:] for line in lines[1:]}
     assert row["upper bound (any view)"] == ["66.7", "66.7"]
@@ -132,6 +134,8 @@ def test_table_has_a_row_per_strategy_and_a_column_per_crop_scale() -> None:
         (["--params", '{"stride": 0}'], "stride"),
         (["--crop-scales", "1.0,big"], "--crop-scales"),
         (["--crop-scales", "0.05"], "--crop-scales"),
+        (["--view-budgets", "all,0"], "--view-budgets"),
+        (["--view-budgets", "many"], "--view-budgets"),
         (["--labels", "@nope"], "unknown prompt list @nope"),
         ([], "habitat"),  # the ground-truth folder does not exist
     ],

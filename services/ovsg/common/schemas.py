@@ -37,7 +37,20 @@ class SceneParams(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    stride: int = Field(1, ge=1, le=1000, description="Use every stride-th frame.")
+    stride: int = Field(1, ge=1, le=1000, description="Consider every stride-th frame.")
+    # Keyframes (ovsg.core.stages.select_frames): of the strided frames, one is kept when the camera
+    # moved keyframe_translation or turned keyframe_rotation since the last kept one. The defaults
+    # keep 68 of redkitchen's 500 frames (docs/architecture.md, "Keyframes"); either at 0 keeps
+    # every strided frame.
+    keyframe_translation: float = Field(
+        0.05, ge=0.0, le=10.0, description="Keep a frame once the camera moved this far (m) since the last."
+    )
+    keyframe_rotation: float = Field(
+        10.0,
+        ge=0.0,
+        le=180.0,
+        description="Keep a frame once the camera turned this much (deg) since the last.",
+    )
     voxel_size: float = Field(0.02, gt=0.001, le=0.5, description="Fusion voxel size in metres.")
     depth_trunc: float = Field(4.0, gt=0.1, le=50.0, description="Depth beyond this (m) is ignored.")
     knn: int = Field(100, ge=3, le=500, description="Neighbours for normals and region growing.")
@@ -48,7 +61,12 @@ class SceneParams(BaseModel):
     adaptive_crop: bool = Field(
         False, description="Scale crops up for small or distant objects (the paper's suggestion)."
     )
-    max_views: int | None = Field(None, ge=1, description="Views per object; None keeps all.")
+    # The view budget (ovsg.core.views.budget_views): near-duplicate views are dropped and at most
+    # max_views per object are encoded, by visibility and viewpoint diversity. The default leaves
+    # the min-entropy view of >= 98% of objects as with every view (docs/architecture.md, "View budget").
+    max_views: int | None = Field(
+        20, ge=1, description="View budget per object (near-duplicates dropped); None keeps every view."
+    )
     min_visible_pixels: int = Field(20, ge=1, description="A view needs this many visible points.")
     entropy_prompts: list[str] | None = Field(None, description="Entropy prompt list; None: default.")
     label_prompts: list[str] | None = Field(None, description="Label prompt list; None: default.")

@@ -94,6 +94,24 @@ class Settings(BaseSettings):
         None, ge=1, description="torch intra-op threads of the encoder (unset: every usable CPU)."
     )
     encoder_max_batch: int = Field(64, ge=1, description="Rows per encoder forward pass.")
+    # GPU speed-ups of the image tower (docs/encoder.md, "GPU options"); all off by default, and none
+    # pays on a CPU.
+    encoder_compile: Literal["off", "default", "reduce-overhead", "max-autotune"] = Field(
+        "off",
+        description="torch.compile the image tower in this mode (reduce-overhead adds CUDA graphs); "
+        "batches are padded to encoder_batch_buckets, so it compiles once per bucket.",
+    )
+    encoder_batch_buckets: str = Field(
+        "",
+        description="Comma-separated batch sizes the image tower's batches are padded to, e.g. 8,16,32,64 "
+        "(empty: none; a compiled tower then uses 8,16,32,64).",
+    )
+    encoder_channels_last: bool = Field(
+        False, description="Run the image tower's patch convolution in channels-last memory format."
+    )
+    encoder_sdpa_backend: Literal["auto", "flash", "efficient", "cudnn", "math"] = Field(
+        "auto", description="Scaled-dot-product attention kernel of the image tower (auto: torch's pick)."
+    )
     encoder_max_wait_ms: float = Field(5.0, ge=0, description="How long a batch waits to fill up.")
     encoder_max_queue: int = Field(4096, ge=1, description="Rows waiting before callers are refused.")
     text_cache_size: int = Field(

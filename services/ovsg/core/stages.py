@@ -36,8 +36,31 @@ class FramePlan:
 
 
 def select_frames(dataset: RGBDDataset, params: SceneParams) -> FramePlan:
-    """Every ``params.stride``-th frame."""
-    return FramePlan(list(range(0, len(dataset), params.stride)), len(dataset))
+    """Keyframes of every ``params.stride``-th frame: the first, then each one whose camera moved
+    ``keyframe_translation`` metres or turned ``keyframe_rotation`` degrees since the last kept one.
+    Poses only: no image is decoded."""
+    strided = range(0, len(dataset), params.stride)
+    poses = [dataset.pose(i) for i in strided]
+    kept = keyframes(poses, params.keyframe_translation, params.keyframe_rotation)
+    return FramePlan([strided[k] for k in kept], len(dataset))
+
+
+def keyframes(world_T_cameras: list[np.ndarray], translation_m: float, rotation_deg: float) -> list[int]:
+    """Indices of the poses kept: the first, then each that moved ``translation_m`` or turned
+    ``rotation_deg`` from the last kept one (either at 0 keeps every pose)."""
+    if not world_T_cameras or translation_m <= 0 or rotation_deg <= 0:
+        return list(range(len(world_T_cameras)))
+    # cos of the turn from the trace of the relative rotation: trace(Ra^T Rb) = 1 + 2 cos(angle).
+    min_trace = 1.0 + 2.0 * np.cos(np.radians(rotation_deg))
+    kept = [0]
+    last = world_T_cameras[0]
+    for i, pose in enumerate(world_T_cameras[1:], start=1):
+        moved = np.linalg.norm(pose[:3, 3] - last[:3, 3]) >= translation_m
+        turned = np.trace(last[:3, :3].T @ pose[:3, :3]) <= min_trace
+        if moved or turned:
+            kept.append(i)
+            last = pose
+    return kept
 
 
 def fuse(

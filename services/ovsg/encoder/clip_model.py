@@ -2,14 +2,22 @@
 
 Preprocessing runs on the model's device as tensor ops (uint8 -> float -> mean/std), not PIL per
 image: crops already arrive at the model's input size, so only the normalisation is left to do.
+
+``ClipOptions`` are the GPU speed-ups of the image tower (docs/encoder.md, "GPU options"):
+torch.compile with batches padded to fixed buckets (one compiled graph per bucket, never a
+recompile for a new batch size; "reduce-overhead" replays them as CUDA graphs), channels-last
+memory for the patch convolution, and a chosen scaled-dot-product attention kernel. All are off by
+default; none was measured to help on a CPU.
 """
 
 from __future__ import annotations
 
+import bisect
+import contextlib
 import logging
 import threading
-from collections.abc import Callable, Sequence
-from typing import Any
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -17,10 +25,29 @@ import torch.nn.functional as F
 
 from ..common.errors import ModelUnavailable
 from ..common.interfaces import ModelInfo
+from .models import ClipOptions
 
 log = logging.getLogger(__name__)
 
 DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16, "fp16": torch.float16}
+
+
+def bucket_chunks(n: int, buckets: Sequence[int]) -> list[tuple[int, int, int]]:
+    """Split ``n`` rows into (start, stop, padded size) chunks: each chunk is at most the largest
+    bucket and padded to the smallest bucket that holds it."""
+    out = []
+    for start in range(0, n, buckets[-1]):
+        stop = min(start + buckets[-1], n)
+        out.append((start, stop, buckets[bisect.bisect_left(buckets, stop - start)]))
+    return out
+
+
+_SDPA = {
+    "flash": "FLASH_ATTENTION",
+    "efficient": "EFFICIENT_ATTENTION",
+    "cudnn": "CUDNN_ATTENTION",
+    "math": "MATH",
+}
 
 
 def resolve_device(device: str) -> torch.device:
@@ -54,6 +81,7 @@ class ClipModel:
         dim: int,
         device: torch.device,
         precision: str,
+        options: ClipOptions | None = None,
     ):
         import open_clip
 
@@ -71,6 +99,14 @@ class ClipModel:
         self._dtype = DTYPES[precision]
         # Any: open_clip's model classes share encode_image/encode_text but no base type declaring them.
         self._model: Any = model.to(device=device, dtype=self._dtype).eval()
+        self.options = options or ClipOptions()
+        if self.options.channels_last:
+            self._model.visual.to(memory_format=torch.channels_last)
+        tower = cast(Callable[[torch.Tensor], torch.Tensor], self._model.encode_image)
+        if self.options.compile != "off":
+            # Fixed shapes (the buckets): dynamic=False compiles one specialised graph per bucket.
+            tower = torch.compile(tower, mode=self.options.compile, dynamic=False)
+        self._encode_image = tower
         self._tokenizer = tokenizer
         # (x / 255 - mean) / std folded into one fused multiply-add per channel, done in the model's
         # dtype: uint8 values are exact in bf16/fp16, and no fp32 copy of the batch is materialised.
@@ -99,10 +135,34 @@ class ClipModel:
     def encode_images(self, crops: np.ndarray) -> np.ndarray:
         if len(crops) == 0:
             return np.zeros((0, self.dim), dtype=np.float32)
+        if not self.options.buckets:
+            return self._encode_pixels(crops)
+        # Padded to a bucket with black crops; each row's feature does not depend on the others.
+        out = []
+        for start, stop, size in bucket_chunks(len(crops), self.options.buckets):
+            chunk = crops[start:stop]
+            if size > len(chunk):
+                chunk = np.concatenate([chunk, np.zeros((size - len(chunk), *chunk.shape[1:]), chunk.dtype)])
+            out.append(self._encode_pixels(chunk)[: stop - start])
+        return np.concatenate(out)
+
+    def _encode_pixels(self, crops: np.ndarray) -> np.ndarray:
         pixels = self._to_device(torch.from_numpy(np.ascontiguousarray(crops)))
-        with self._lock, torch.inference_mode():
+        with self._lock, torch.inference_mode(), self._attention_kernel():
             images = torch.addcmul(self._shift, pixels.permute(0, 3, 1, 2).to(self._dtype), self._scale)
-            return self._finish(self._model.encode_image(images))
+            if self.options.channels_last:
+                images = images.contiguous(memory_format=torch.channels_last)
+            return self._finish(self._encode_image(images))
+
+    @contextlib.contextmanager
+    def _attention_kernel(self) -> Iterator[None]:
+        if self.options.sdpa_backend == "auto":
+            yield
+            return
+        from torch.nn.attention import SDPBackend, sdpa_kernel
+
+        with sdpa_kernel(getattr(SDPBackend, _SDPA[self.options.sdpa_backend])):
+            yield
 
     def encode_texts(self, texts: Sequence[str]) -> np.ndarray:
         if len(texts) == 0:

@@ -51,6 +51,50 @@ class ModelSpec:
     source: str = ""  # pretrained tag or checkpoint path
 
 
+COMPILE_MODES = ("off", "default", "reduce-overhead", "max-autotune")
+SDPA_BACKENDS = ("auto", "flash", "efficient", "cudnn", "math")
+COMPILE_BUCKETS = (8, 16, 32, 64)
+
+
+@dataclass(frozen=True)
+class ClipOptions:
+    """GPU options of a CLIP image tower (``clip_model.ClipModel``); see docs/encoder.md."""
+
+    compile: str = "off"  # a torch.compile mode, or "off"
+    # Batches are padded to the smallest of these sizes (ascending) that holds them: fixed shapes for
+    # a compiled tower. Empty: no padding, except that a compiled tower uses COMPILE_BUCKETS.
+    batch_buckets: tuple[int, ...] = ()
+    channels_last: bool = False
+    sdpa_backend: str = "auto"
+
+    def __post_init__(self) -> None:
+        if self.compile not in COMPILE_MODES:
+            raise ModelUnavailable(
+                f"unknown compile mode {self.compile!r}; use one of {', '.join(COMPILE_MODES)}"
+            )
+        if self.sdpa_backend not in SDPA_BACKENDS:
+            raise ModelUnavailable(
+                f"unknown attention backend {self.sdpa_backend!r}; use one of {', '.join(SDPA_BACKENDS)}"
+            )
+        if any(b < 1 for b in self.batch_buckets) or list(self.batch_buckets) != sorted(
+            set(self.batch_buckets)
+        ):
+            raise ModelUnavailable(f"batch buckets must be ascending counts >= 1, got {self.batch_buckets}")
+
+    @property
+    def buckets(self) -> tuple[int, ...]:
+        """The batch sizes encode_images pads to (empty: none)."""
+        return self.batch_buckets or (COMPILE_BUCKETS if self.compile != "off" else ())
+
+
+def parse_buckets(text: str) -> tuple[int, ...]:
+    """ "8,16,32" -> (8, 16, 32), sorted and without repeats."""
+    try:
+        return tuple(sorted({int(b) for b in text.split(",") if b.strip()}))
+    except ValueError as e:
+        raise ModelUnavailable(f"batch buckets must be comma-separated counts, got {text!r}") from e
+
+
 def parse_model_name(name: str) -> ModelSpec:
     if name == PROBE_MODEL:
         return ModelSpec("probe")
@@ -141,7 +185,9 @@ def fetch_weights(name: str) -> str:
     raise ModelUnavailable(f"could not download {name}: {repo_id} has none of {', '.join(missing)}")
 
 
-def _build_clip(name: str, spec: ModelSpec, device: str, precision: str) -> EncoderModel:
+def _build_clip(
+    name: str, spec: ModelSpec, device: str, precision: str, options: ClipOptions | None
+) -> EncoderModel:
     import open_clip
     import torch
 
@@ -175,10 +221,14 @@ def _build_clip(name: str, spec: ModelSpec, device: str, precision: str) -> Enco
         tokenizer = open_clip.get_tokenizer(spec.arch)
     except (RuntimeError, OSError, ValueError, KeyError) as e:
         raise ModelUnavailable(f"{name}: could not load the model: {e}") from e
-    return ClipModel(name, model, tokenizer, int(config["embed_dim"]), torch_device, resolved_precision)
+    return ClipModel(
+        name, model, tokenizer, int(config["embed_dim"]), torch_device, resolved_precision, options
+    )
 
 
-def load_model(name: str, device: str = "auto", precision: str = "auto") -> EncoderModel:
+def load_model(
+    name: str, device: str = "auto", precision: str = "auto", options: ClipOptions | None = None
+) -> EncoderModel:
     """Load ``name``; raises ModelUnavailable with what to set when it cannot.
 
     torch's thread pool is the process's (``ovsg.runtime``).
@@ -188,4 +238,4 @@ def load_model(name: str, device: str = "auto", precision: str = "auto") -> Enco
         from .probe import ProbeColorModel
 
         return ProbeColorModel()
-    return _build_clip(name, spec, device, precision)
+    return _build_clip(name, spec, device, precision, options)

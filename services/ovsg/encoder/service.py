@@ -15,7 +15,7 @@ from ..common.errors import InvalidInput
 from ..common.interfaces import ModelInfo
 from . import metrics
 from .batcher import Batcher
-from .models import load_model
+from .models import ClipOptions, load_model
 from .text_cache import TextEmbeddingCache
 
 log = logging.getLogger(__name__)
@@ -27,6 +27,7 @@ class EncoderService:
     ``max_batch`` rows per forward pass, fired early after ``max_wait_ms``; at most ``max_queue`` rows
     waiting before callers get Overloaded. ``precision``: auto (fp32 on CPU, bf16/fp16 on CUDA),
     fp32, bf16, fp16. ``redis_url`` adds a text cache shared by every replica of the model.
+    ``options``: the GPU options of a CLIP image tower (``models.ClipOptions``).
     """
 
     def __init__(
@@ -40,8 +41,9 @@ class EncoderService:
         precision: str = "auto",
         text_cache_size: int = 4096,
         redis_url: str | None = None,
+        options: ClipOptions | None = None,
     ):
-        self._model = load_model(model_name, device=device, precision=precision)
+        self._model = load_model(model_name, device=device, precision=precision, options=options)
         self._info = self._model.info()
         self.max_batch = max_batch
         self._images: Batcher[np.ndarray, np.ndarray] = Batcher(

@@ -113,6 +113,31 @@ def _object_label(selection_label: int | None, feature: np.ndarray, label_embedd
     return int(cosine(feature[None], label_embeddings)[0].argmax())
 
 
+@dataclass(frozen=True)
+class ObjectChoice:
+    view: ViewRef  # the view the strategy selected (a fused feature's thumbnail view)
+    label: str
+
+
+def object_choices(
+    views: Sequence[ViewRef], features: np.ndarray, prompts: PromptEmbeddings, strategy: str
+) -> dict[int, ObjectChoice]:
+    """Each object's selected view and label under ``strategy``, as selection computes them (row i
+    of ``features`` belongs to ``views[i]``): what the view budget must leave unchanged."""
+    features = l2_normalise(np.asarray(features)).astype(np.float32)
+    stats = view_stats(features, prompts.entropy_embeddings, prompts.logit_scale)
+    view_label = cosine(features, prompts.label_embeddings).argmax(axis=1)
+    accumulator = SceneAccumulator(strategy)
+    accumulator.add(ViewBatch(views, features, stats.entropy, stats.max_score, view_label))
+    out = {}
+    for oid in sorted(accumulator.objects):
+        sel = accumulator.result(oid)
+        assert sel is not None
+        index = _object_label(sel.label_index, sel.feature, prompts.label_embeddings)
+        out[oid] = ObjectChoice(sel.view, prompts.labels[index])
+    return out
+
+
 def classification_study(
     views: Sequence[ViewRef],
     features: np.ndarray,

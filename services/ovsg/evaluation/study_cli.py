@@ -47,6 +47,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         help="comma-separated crop scales, one study each (Study 1: 1.0,1.2,1.5,1.8,2.0); default: params",
     )
     parser.add_argument(
+        "--view-budgets",
+        default=None,
+        help="comma-separated max_views, one study each ('all' keeps every view), e.g. all,16,8: the "
+        "view budget's effect per strategy; default: params",
+    )
+    parser.add_argument(
         "--segments",
         default="region-growing",
         choices=SEGMENTATIONS,
@@ -84,9 +90,33 @@ def _crop_scales(text: str | None, default: float) -> list[float]:
     return scales
 
 
-def format_table(runs: list[tuple[float, StudyScores]]) -> str:
+def _view_budgets(text: str | None, default: int | None) -> list[int | None]:
+    from ..common.errors import InvalidInput
+
+    if not text:
+        return [default]
+    budgets: list[int | None] = []
+    for item in (s.strip() for s in text.split(",") if s.strip()):
+        if item == "all":
+            budgets.append(None)
+        elif item.isdigit() and int(item) >= 1:
+            budgets.append(int(item))
+        else:
+            raise InvalidInput(f"--view-budgets: {item!r} is neither 'all' nor a count >= 1")
+    if not budgets:
+        raise InvalidInput("--view-budgets: name at least one budget")
+    return budgets
+
+
+def run_title(crop_scale: float, max_views: int | None, several_budgets: bool) -> str:
+    """A column's heading: the crop scale, and the view budget when the study compares budgets."""
+    title = f"crop {crop_scale:g}"
+    return f"{title} views {max_views or 'all'}" if several_budgets else title
+
+
+def format_table(runs: list[tuple[str, StudyScores]]) -> str:
     """Rows: views, objects, per-view accuracy, upper bound, strategies (percent); one column per
-    crop scale."""
+    run (crop scale, view budget), headed by its title."""
     from .study import STRATEGY_TITLES
 
     def pct(x: float) -> str:
@@ -99,7 +129,7 @@ def format_table(runs: list[tuple[float, StudyScores]]) -> str:
         ("upper bound (any view)", [pct(s.upper_bound) for _, s in runs]),
         *((title, [pct(s.strategies[name]) for _, s in runs]) for name, title in STRATEGY_TITLES.items()),
     ]
-    header = ("accuracy %", [f"crop {scale:g}" for scale, _ in runs])
+    header = ("accuracy %", [title for title, _ in runs])
     width = max(len(name) for name, _ in [header, *rows])
     cols = [max(len(header[1][i]), *(len(r[1][i]) for r in rows)) for i in range(len(runs))]
     lines = [
@@ -147,6 +177,7 @@ def _run(args: argparse.Namespace) -> int:
     labels, entropy = _prompt_lists(args, model)
     params = _parse_params(args.params)
     scales = _crop_scales(args.crop_scales, params.crop_scale)
+    budgets = _view_budgets(args.view_budgets, params.max_views)
     gt = load_replica_gt(args.gt)
     if not args.dataset.exists():
         raise FileNotFoundError(f"{args.dataset} does not exist")
@@ -183,13 +214,14 @@ def _run(args: argparse.Namespace) -> int:
             )
         runs = []
         for scale in scales:
-            encoded = encode_views(objects, params, encoder, scale)
-            runs.append(
-                (scale, classification_study(encoded.views, encoded.features, assigned.classes, prompts))
-            )
+            for budget in budgets:
+                run_params = params.model_copy(update={"max_views": budget})
+                encoded = encode_views(objects, run_params, encoder, scale)
+                scores = classification_study(encoded.views, encoded.features, assigned.classes, prompts)
+                runs.append((scale, budget, scores))
 
     print(f"model {model}, {len(labels)} labels, {len(entropy)} entropy prompts")
-    print(format_table(runs))
+    print(format_table([(run_title(c, b, len(budgets) > 1), scores) for c, b, scores in runs]))
     if args.json_out:
         distance = assigned.median_distance
         result = {
@@ -205,7 +237,10 @@ def _run(args: argparse.Namespace) -> int:
                 "n_objects_with_gt_class": len(assigned.classes),
                 "median_gt_distance_m": None if math.isnan(distance) else distance,
             },
-            "runs": [{"crop_scale": scale, **scores.to_dict()} for scale, scores in runs],
+            "runs": [
+                {"crop_scale": scale, "max_views": budget, **scores.to_dict()}
+                for scale, budget, scores in runs
+            ],
         }
         args.json_out.write_text(json.dumps(result, indent=1))
     return 0

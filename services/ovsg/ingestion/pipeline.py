@@ -30,6 +30,7 @@ from ..core.datasets.base import Frame, RGBDDataset
 from ..core.fusion import FusedCloud
 from ..core.segmentation import Segmentation
 from ..core.stages import FramePlan
+from ..core.views import ViewTable
 
 log = logging.getLogger(__name__)
 
@@ -139,7 +140,10 @@ class ScenePipeline:
             dataset = open_dataset(root, fmt)
             plan = stages.select_frames(dataset, params)
             stats.update(
-                format=dataset.format, n_frames_total=plan.n_frames_total, n_frames=len(plan.positions)
+                format=dataset.format,
+                n_frames_total=plan.n_frames_total,
+                n_frames=len(plan.positions),
+                n_frames_kept=len(plan.positions),
             )
             stats["seconds_loading"] = round(time.perf_counter() - t, 3)
 
@@ -159,8 +163,13 @@ class ScenePipeline:
 
             t = time.perf_counter()
             progress.enter(Stage.encoding)
-            n_views, resumed = self._encode(scene_id, dataset, plan, cloud, seg, params, progress, resume)
-            stats.update(n_views=n_views, seconds_encoding=round(time.perf_counter() - t, 3))
+            table, resumed = self._encode(scene_id, dataset, plan, cloud, seg, params, progress, resume)
+            stats.update(
+                n_views=len(table),
+                n_views_considered=table.n_considered,
+                n_views_encoded=len(table),
+                seconds_encoding=round(time.perf_counter() - t, 3),
+            )
             if resumed:
                 stats["n_views_resumed"] = resumed
 
@@ -207,8 +216,9 @@ class ScenePipeline:
         params: SceneParams,
         progress: Progress,
         resume: ResumePoint | None,
-    ) -> tuple[int, int]:
-        """Encode the scene's views into selection; returns (views, views kept from ``resume``)."""
+    ) -> tuple[ViewTable, int]:
+        """Encode the scene's views into selection; returns (the views after the budget, views
+        kept from ``resume``)."""
         info = self.encoder.info()
         # Pass 1 (depth only matters): which segments each frame sees, and the crop boxes.
         table = stages.find_views(
@@ -234,7 +244,7 @@ class ScenePipeline:
         else:
             self.selection.begin_scene(scene_id, entropy, labels, params.selection)
         if len(table) == 0:
-            return 0, 0
+            return table, 0
         # Pass 2: crops frame by frame, encoded in fixed-size batches with bounded concurrency,
         # each batch's features handed to selection as soon as they arrive.
         held_batches = set(skip)  # batches whose views selection has accepted
@@ -274,7 +284,7 @@ class ScenePipeline:
                 n_views=len(table), n_batches=n_batches, batches_done=batches_done, views_done=views_done
             )
             raise
-        return len(table), kept
+        return table, kept
 
     def _thumbnails(
         self, dataset: RGBDDataset, plan: FramePlan, cloud: FusedCloud, selected: list[SelectedView]
