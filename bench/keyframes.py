@@ -1,6 +1,6 @@
 """Frames kept by motion keyframes (ovsg.core.stages.select_frames), from the poses alone.
 
-    python bench/keyframes.py [--seeds 0 1 2 3 4] [--room-frames 24 96 240]
+    python bench/keyframes.py [--seeds 0 1 2 3 4] [--room-frames 24 480]
 
 Prints, for the shared 7-Scenes redkitchen frames, the camera's motion between consecutive frames
 and the frames kept for a grid of (translation, rotation) thresholds, the defaults marked; then
@@ -38,7 +38,7 @@ def turn_deg(a: np.ndarray, b: np.ndarray) -> float:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
-    ap.add_argument("--room-frames", type=int, nargs="+", default=[24, 96, 240])
+    ap.add_argument("--room-frames", type=int, nargs="+", default=[24, 480])
     args = ap.parse_args()
     default = SceneParams()
     defaults = (default.keyframe_translation, default.keyframe_rotation)

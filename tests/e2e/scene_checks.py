@@ -37,6 +37,12 @@ def upload_and_check_colours(client: OvsgClient, scene: SyntheticScene, archive:
     assert record["status"] == "ready", f"scene did not become ready: {record}"
     stats = record["stats"]
     assert stats["n_segments"] >= 7 and stats["n_views"] > 0, stats
+    # The room's cameras are 63 cm apart: every frame is a keyframe; the budget trims a few views.
+    assert stats["n_frames_kept"] == stats["n_frames_total"] == 24, stats
+    assert 0 < stats["n_views_encoded"] == stats["n_views"] < stats["n_views_considered"], stats
+    assert all(
+        stats[f"seconds_{stage}"] >= 0 for stage in ("loading", "mapping", "segmenting", "encoding")
+    ), stats
 
     xyz, _, segment = artifacts.decode_ply(client.pointcloud(created["id"]))
     for colour in PROBE_COLORS:
