@@ -27,9 +27,11 @@ sys.path.insert(0, str(REPO / "services"))
 sys.path.insert(0, str(REPO / "clients" / "python"))
 sys.path.insert(0, str(REPO / "bench"))
 
+import open_clip  # noqa: E402
 import torch  # noqa: E402
 
-from ovsg.encoder.models import ClipOptions, load_model  # noqa: E402
+from ovsg.encoder.clip_model import ClipModel  # noqa: E402
+from ovsg.encoder.models import ClipOptions  # noqa: E402
 
 # (title, options) per batch size; compiled runs pad to the one bucket they are measured at.
 EAGER = {
@@ -42,6 +44,25 @@ COMPILED = {
         compile="reduce-overhead", batch_buckets=(batch,)
     ),
 }
+
+
+_TOWERS: dict[str, torch.nn.Module] = {}
+
+
+DEVICE = torch.device("cuda")  # --device cpu: a smoke test of this script without a GPU
+
+
+def load(arch: str, precision: str, options: ClipOptions) -> ClipModel:
+    """``random:ARCH`` as the service builds it, but the random weights made once per arch and on
+    the GPU (ViT-H-14's take a minute on a CPU); ClipModel casts them to ``precision``."""
+    if arch not in _TOWERS:
+        _TOWERS[arch] = open_clip.create_model(arch, device=DEVICE)
+    model = _TOWERS[arch]
+    model.visual.to(memory_format=torch.contiguous_format)  # undo an earlier run's channels-last
+    torch._dynamo.reset()  # an earlier run's compiled graphs
+    dim = int(open_clip.get_model_config(arch)["embed_dim"])
+    tokenizer = open_clip.get_tokenizer(arch)
+    return ClipModel(f"random:{arch}", model, tokenizer, dim, DEVICE, precision, options)
 
 
 def rate(model, batch: int, seconds: float) -> float:
@@ -58,32 +79,26 @@ def rate(model, batch: int, seconds: float) -> float:
 def sweep(arch: str, precision: str, options: dict, batches: list[int], seconds: float) -> None:
     for title, make in options.items():
         shared = title in EAGER  # eager options do not depend on the batch: one model for all
-        model = (
-            load_model(f"random:{arch}", device="cuda", precision=precision, options=make(0))
-            if shared
-            else None
-        )
+        model = load(arch, precision, make(0)) if shared else None
         for batch in batches:
             if not shared:
-                torch._dynamo.reset()
-                model = load_model(f"random:{arch}", device="cuda", precision=precision, options=make(batch))
-            torch.cuda.reset_peak_memory_stats()
+                model = load(arch, precision, make(batch))
+            if DEVICE.type == "cuda":
+                torch.cuda.reset_peak_memory_stats()
             t = time.perf_counter()
             try:
                 crops_s = rate(model, batch, seconds)
             except Exception as e:  # one option failing (an unsupported kernel) must not end the run
                 print(f"{arch} {precision} {title} batch={batch} failed: {type(e).__name__}: {e}", flush=True)
                 continue
-            peak = torch.cuda.max_memory_allocated() / 2**30
+            peak = torch.cuda.max_memory_allocated() / 2**30 if DEVICE.type == "cuda" else float("nan")
             print(
                 f"{arch} {precision} {title} batch={batch} crops/s={crops_s:.0f} "
                 f"peak_vram_gib={peak:.2f} wall_s={time.perf_counter() - t:.0f}",
                 flush=True,
             )
-            if not shared:
-                model.close()
-        if shared:
-            model.close()
+    if DEVICE.type == "cuda":
+        torch.cuda.empty_cache()
 
 
 def scene_end_to_end(models: list[str]) -> None:
@@ -112,7 +127,16 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=2.0)
     ap.add_argument("--skip-compile", action="store_true")
     ap.add_argument("--skip-scene", action="store_true")
+    ap.add_argument("--precisions", nargs="+", default=["bf16", "fp16"])
+    ap.add_argument("--device", default="cuda", help="cpu: a smoke test of the script, no figures")
     args = ap.parse_args()
+    global DEVICE
+    DEVICE = torch.device(args.device)
+    if DEVICE.type == "cpu":
+        for arch in args.archs:
+            for precision in args.precisions:
+                sweep(arch, precision, EAGER, args.batches, args.seconds)
+        return 0
     if not torch.cuda.is_available():
         print("no CUDA device: nothing to measure")
         return 1
@@ -124,7 +148,7 @@ def main() -> int:
     )
     torch.backends.cuda.matmul.allow_tf32 = True
     for arch in args.archs:
-        for precision in ("bf16", "fp16"):
+        for precision in args.precisions:
             sweep(arch, precision, EAGER, args.batches, args.seconds)
         if not args.skip_compile:
             sweep(arch, "bf16", COMPILED, args.compile_batches, args.seconds)

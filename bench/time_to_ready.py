@@ -12,7 +12,10 @@ before keyframes and the view budget, side by side in one run, through the real 
    defaults (keyframes, view budget) and with the old defaults (``OLD_DEFAULTS``: every frame,
    every view), and the ratio. Target: >= 5x sooner. ``--old-frames N`` runs the old defaults on
    the first N frames only (a prefix: its time is a lower bound of the whole upload's, so the
-   ratio printed for it is a lower bound too); the default is all 500.
+   ratio printed for it is a lower bound too) and then projects the whole upload's time: encoding
+   is nearly all of it and each view costs the same, so the prefix's seconds are scaled by the
+   views the old defaults give all 500 frames (counted through ``ovsg.core.stages``, no encoding)
+   over the prefix's views. The default is all 500 (no projection).
 
 The scene records' stats (per-stage seconds, frames kept, views considered and encoded) are
 printed for every upload.
@@ -138,7 +141,32 @@ def redkitchen(old_frames: int, tmp: Path) -> None:
     print(
         f"redkitchen time to ready: new {new_s:.1f} s vs old {old_s:.1f} s -> {ratio:.1f}x sooner{bound}; "
         f"views encoded {new_stats['n_views_encoded']} vs {old_stats['n_views_encoded']}; "
-        f"target >= 5x met={ratio >= 5}"
+        f"target >= 5x met={ratio >= 5}",
+        flush=True,
+    )
+    if old_path != REDKITCHEN:
+        project(old_s, old_stats["n_views_encoded"], new_s)
+
+
+def old_views_all_frames() -> int:
+    """Views the old defaults encode for all of redkitchen: the pipeline's stages, no encoding."""
+    from ovsg.common.schemas import SceneParams
+    from ovsg.core import stages
+    from ovsg.core.datasets import open_dataset
+    from ovsg.evaluation.views import build_objects
+
+    params = SceneParams(**OLD_DEFAULTS)
+    objects = build_objects(open_dataset(REDKITCHEN), params, "region-growing")
+    return len(stages.find_views(objects.dataset, objects.plan, objects.cloud, objects.segment, params))
+
+
+def project(old_prefix_s: float, old_prefix_views: int, new_s: float) -> None:
+    views = old_views_all_frames()
+    old_s = old_prefix_s * views / old_prefix_views
+    print(
+        f"redkitchen old defaults, all 500 frames: {views} views -> projected {old_s:.0f} s "
+        f"(the prefix's {old_prefix_s:.1f} s x {views}/{old_prefix_views} views); "
+        f"projected ratio {old_s / new_s:.1f}x, target >= 5x met={old_s / new_s >= 5}"
     )
 
 
