@@ -192,7 +192,7 @@ def test_a_stopping_worker_hands_the_live_scene_over(tmp_path, room) -> None:
             live.send_frames(frames[10:])  # taken while no worker holds the scene
             second = LiveWorker(
                 first.store, first.jobs, first.frames, first.encoder, first.pipeline, first.config,
-                first.scratch_dir, consumer="second",
+                first.scratch.root, consumer="second",
             )  # fmt: skip
             second.start()
             try:

@@ -36,8 +36,42 @@ class FramePlan:
 
 
 def select_frames(dataset: RGBDDataset, params: SceneParams) -> FramePlan:
-    """Every ``params.stride``-th frame."""
-    return FramePlan(list(range(0, len(dataset), params.stride)), len(dataset))
+    """Keyframes of every ``params.stride``-th frame: the first, then each one whose camera moved
+    ``keyframe_translation`` metres or turned ``keyframe_rotation`` degrees since the last kept one.
+    Poses only: no image is decoded."""
+    strided = range(0, len(dataset), params.stride)
+    poses = [dataset.pose(i) for i in strided]
+    kept = keyframes(poses, params.keyframe_translation, params.keyframe_rotation)
+    return FramePlan([strided[k] for k in kept], len(dataset))
+
+
+def keyframes(world_T_cameras: list[np.ndarray], translation_m: float, rotation_deg: float) -> list[int]:
+    """Indices of the poses kept: the first, then each that moved ``translation_m`` or turned
+    ``rotation_deg`` from the last kept one (either at 0 keeps every pose)."""
+    gate = KeyframeGate(translation_m, rotation_deg)
+    return [i for i, pose in enumerate(world_T_cameras) if gate.keep(pose)]
+
+
+class KeyframeGate:
+    """The keyframe test one pose at a time, in order: uploads (``keyframes``) and live scenes,
+    which see their poses one by one, keep the same frames."""
+
+    def __init__(self, translation_m: float, rotation_deg: float):
+        self.every = translation_m <= 0 or rotation_deg <= 0
+        self.translation_m = translation_m
+        # cos of the turn from the trace of the relative rotation: trace(Ra^T Rb) = 1 + 2 cos(angle).
+        self.min_trace = 1.0 + 2.0 * np.cos(np.radians(rotation_deg))
+        self.last: np.ndarray | None = None
+
+    def keep(self, world_T_camera: np.ndarray) -> bool:
+        last = self.last
+        if not self.every and last is not None:
+            moved = np.linalg.norm(world_T_camera[:3, 3] - last[:3, 3]) >= self.translation_m
+            turned = np.trace(last[:3, :3].T @ world_T_camera[:3, :3]) <= self.min_trace
+            if not (moved or turned):
+                return False
+        self.last = world_T_camera
+        return True
 
 
 def fuse(

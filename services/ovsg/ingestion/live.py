@@ -178,7 +178,8 @@ class LiveSession:
         # As stages.fuse builds it, so that the last finish is the upload's computation.
         self.acc = VoxelAccumulator(params.voxel_size, max(stages.PROVENANCE_BLOCK_M, params.voxel_size))
         self.poses: list[tuple[float, ...]] = []  # of every frame kept, in the folder's order
-        self.frame_ids: list[int] = []  # folder positions of the fused frames (every stride-th)
+        self.frame_ids: list[int] = []  # folder positions of the fused frames (keyframes of the stride)
+        self._keyframes = stages.KeyframeGate(params.keyframe_translation, params.keyframe_rotation)
         self.rejected = 0
         self.last_error: str | None = None
         self._fresh: list[tuple[int, Frame]] = []  # (fused position, frame) since the last update
@@ -268,7 +269,8 @@ class LiveSession:
         return _Prepared(live.meta.pose, color_path, depth_path, frame, reduced)
 
     def _integrate(self, prepared: _Prepared | str) -> None:
-        """Put a prepared frame into the folder at the next position; fuse it if that is on the stride."""
+        """Put a prepared frame into the folder at the next position; fuse it if it is a keyframe on
+        the stride."""
         position = len(self.poses)
         if isinstance(prepared, str):
             self.rejected += 1
@@ -279,7 +281,8 @@ class LiveSession:
         prepared.color_path.rename(self.folder / "results" / f"frame{position:06d}{ext}")
         prepared.depth_path.rename(self.folder / "results" / f"depth{position:06d}.png")
         self.poses.append(prepared.pose)
-        if position % self.params.stride:
+        # The upload's frame choice (stages.select_frames), decided as the frames come.
+        if position % self.params.stride or not self._keyframes.keep(prepared.frame.world_T_camera):
             return
         frame = replace(prepared.frame, index=position)
         with self._lock:
