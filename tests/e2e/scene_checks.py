@@ -12,8 +12,9 @@ from ovsg_client import OvsgClient
 from tests.synthetic.scene import PROBE_COLORS, SyntheticScene, make_room_scene
 from tests.synthetic.writers import make_archive, write_7scenes, write_replica
 
-# The paper's k=100 neighbours; a 2 cm voxel keeps every object face above min_segment_points.
-E2E_PARAMS = {"voxel_size": 0.02, "min_segment_points": 20}
+# The paper's segmentation (k=100 neighbours); a 2 cm voxel keeps every object face above
+# min_segment_points. The evaluation tests compare the service with `ovsg study`, which runs "paper".
+E2E_PARAMS = {"voxel_size": 0.02, "min_segment_points": 20, "segmenter": "paper"}
 
 
 def build_archive(tmp_path: Path, layout: str = "replica", kind: str = "zip") -> tuple[SyntheticScene, Path]:

@@ -124,3 +124,49 @@ def room_meshes(
     return {
         name: to_mesh([grid_rectangle(np.array(o, float), u, v, edge)]) for name, (o, u, v) in parts.items()
     }
+
+
+def lathe_mesh(
+    center: tuple[float, float, float], profile: np.ndarray, segments: int = 96
+) -> o3d.geometry.TriangleMesh:
+    """Surface of revolution about the vertical axis through center: profile rows (radius, z), in order
+    along the surface (a bowl's profile runs up the outside, over the rim, down the inside).
+
+    Both windings are emitted, so the surface shades and ray-casts the same from either side.
+    """
+    profile = np.asarray(profile, float)
+    theta = 2 * math.pi * np.arange(segments) / segments
+    rim = np.stack([np.cos(theta), np.sin(theta)], 1)
+    vertices = np.concatenate([np.column_stack([r * rim, np.full(segments, z)]) for r, z in profile])
+    k = np.arange(segments)
+    k1 = (k + 1) % segments
+    triangles = []
+    for j in range(len(profile) - 1):
+        lo, hi = j * segments, (j + 1) * segments
+        triangles += [np.stack([lo + k, lo + k1, hi + k1], 1), np.stack([lo + k, hi + k1, hi + k], 1)]
+    tris = np.concatenate(triangles).astype(np.int32)
+    mesh = to_mesh([(vertices, np.concatenate([tris, tris[:, ::-1]]))])
+    mesh.translate(center)
+    return mesh
+
+
+def sphere_mesh(center: tuple[float, float, float], radius: float) -> o3d.geometry.TriangleMesh:
+    mesh = o3d.geometry.TriangleMesh.create_sphere(radius, resolution=40)
+    mesh.compute_triangle_normals()
+    mesh.translate(center)
+    return mesh
+
+
+def cushion_mesh(
+    center_xy: tuple[float, float], size: tuple[float, float, float], yaw: float
+) -> o3d.geometry.TriangleMesh:
+    """A rounded slab (superellipsoid, exponent 0.5 on a sphere) of size (sx, sy, height) on z = 0."""
+    mesh = o3d.geometry.TriangleMesh.create_sphere(1.0, resolution=40)
+    unit = np.asarray(mesh.vertices)
+    squared = np.sign(unit) * np.abs(unit) ** 0.5
+    half = np.asarray(size) / 2
+    mesh.vertices = o3d.utility.Vector3dVector(squared * half + (0.0, 0.0, half[2] - 0.01))
+    mesh.compute_triangle_normals()
+    mesh.rotate(o3d.geometry.get_rotation_matrix_from_xyz((0.0, 0.0, yaw)), center=(0.0, 0.0, 0.0))
+    mesh.translate((center_xy[0], center_xy[1], 0.0))
+    return mesh

@@ -13,6 +13,7 @@ import numpy as np
 import open3d as o3d
 
 from .meshes import box_mesh, cylinder_mesh, room_meshes
+from .sensor import SensorModel
 
 # Probe-model hues (ARCHITECTURE.md, "Probe model"); saturation ~0.86 survives shading and JPEG.
 PROBE_COLORS: dict[str, tuple[int, int, int]] = {
@@ -45,7 +46,12 @@ class SyntheticScene:
     width: int
     height: int
     K: np.ndarray  # 3x3 pinhole intrinsics
-    poses: list[np.ndarray]  # world_T_camera, 4x4, OpenCV camera axes
+    poses: list[np.ndarray]  # world_T_camera, 4x4, OpenCV camera axes: what a capture records
+    # With a sensor: frames are rendered from true_poses and corrupted by the sensor model (seeded by
+    # sensor_seed and the frame index, so a frame renders the same every time); poses carry its error.
+    sensor: SensorModel | None = None
+    sensor_seed: int = 0
+    true_poses: list[np.ndarray] | None = None
     _raycaster: o3d.t.geometry.RaycastingScene = field(init=False, repr=False)
     _object_of_geometry: np.ndarray = field(init=False, repr=False)  # geometry id -> object id
     _colors: np.ndarray = field(init=False, repr=False)  # object id -> RGB
@@ -71,7 +77,7 @@ class SyntheticScene:
 
     def render(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Frame i -> (colour uint8 HxWx3, depth float32 metres with 0 = no hit, instance ids uint16)."""
-        pose = self.poses[i]
+        pose = (self.true_poses or self.poses)[i]
         dirs = self._pixel_dirs @ pose[:3, :3].T
         rays = np.concatenate([np.broadcast_to(pose[:3, 3], dirs.shape), dirs], 1).astype(np.float32)
         hit = self._raycaster.cast_rays(o3d.core.Tensor.from_numpy(rays))
@@ -83,9 +89,12 @@ class SyntheticScene:
         shade = 0.6 + 0.4 * np.abs(hit["primitive_normals"].numpy() @ _LIGHT)
         color = self._colors[instance] * shade[:, None]
         shape = (self.height, self.width)
+        depth = depth.reshape(shape)
+        if self.sensor is not None:
+            depth = self.sensor.corrupt_depth(depth, np.random.default_rng([self.sensor_seed, i]))
         return (
             np.clip(np.rint(color), 0, 255).astype(np.uint8).reshape(*shape, 3),
-            depth.reshape(shape),
+            depth,
             instance.astype(np.uint16).reshape(shape),
         )
 
@@ -103,6 +112,22 @@ class SyntheticScene:
             if obj.color_name == color_name:
                 return obj
         raise KeyError(f"no object coloured {color_name!r}; colours: {', '.join(PROBE_COLORS)}")
+
+
+def with_sensor(scene: SyntheticScene, sensor: SensorModel, seed: int = 0) -> SyntheticScene:
+    """The same scene seen by ``sensor``: noisy depth, and recorded poses off by the sensor's pose error."""
+    rng = np.random.default_rng([seed, 1 << 20])
+    truth = scene.true_poses or scene.poses
+    return SyntheticScene(
+        scene.objects,
+        scene.width,
+        scene.height,
+        scene.K,
+        [sensor.perturb_pose(pose, rng) for pose in truth],
+        sensor=sensor,
+        sensor_seed=seed,
+        true_poses=truth,
+    )
 
 
 def look_at(eye: np.ndarray, target: np.ndarray) -> np.ndarray:

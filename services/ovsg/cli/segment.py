@@ -17,9 +17,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("cloud", help="input point cloud, .ply or .pcd (read with open3d)")
     p.add_argument("--out", required=True, help="output labels, .npy")
-    p.add_argument("--knn", type=int, default=100, help="neighbours per point (default 100)")
-    p.add_argument("--smoothness", type=float, default=0.05, help="angle threshold in radians (default 0.05)")
-    p.add_argument("--curvature", type=float, default=1.0, help="curvature threshold for seeds (default 1.0)")
+    p.add_argument(
+        "--method",
+        choices=["paper", "convex"],
+        default="paper",
+        help="paper: PCL's region growing exactly (default, what bench/segmentation.py compares with "
+        "PCL); convex: the service's default segmenter (normals in the file, if any, are taken as the "
+        "directions the points were seen from)",
+    )
+    p.add_argument(
+        "--knn", type=int, default=None, help="neighbours per point (default: 100 paper, 60 convex)"
+    )
+    p.add_argument(
+        "--smoothness", type=float, default=0.05, help="paper: angle threshold in radians (default 0.05)"
+    )
+    p.add_argument(
+        "--curvature", type=float, default=1.0, help="paper: curvature threshold for seeds (default 1.0)"
+    )
     p.add_argument("--min-size", type=int, default=50, help="smallest segment kept (default 50)")
     p.add_argument("--threads", type=int, default=None, help="compute threads (default: all cores)")
     p.set_defaults(func=run)
@@ -31,25 +45,32 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
     import open3d as o3d
 
-    from ..core.segmentation import segment_points, warm_up
+    from ..core.segmentation import segment_convex, segment_points, warm_up
 
     path = Path(args.cloud)
     if not path.is_file():
         print(f"ovsg segment: no such file: {path}", file=sys.stderr)
         return 2
-    points = np.asarray(o3d.io.read_point_cloud(path).points, dtype=np.float32)
+    cloud = o3d.io.read_point_cloud(path)
+    points = np.asarray(cloud.points, dtype=np.float32)
     if len(points) == 0:
         print(f"ovsg segment: no points read from {path} (open3d reads .ply and .pcd)", file=sys.stderr)
         return 2
     warm_up()
-    seg = segment_points(
-        points,
-        knn=args.knn,
-        smoothness_rad=args.smoothness,
-        curvature_threshold=args.curvature,
-        min_size=args.min_size,
-        threads=args.threads,
-    )
+    if args.method == "convex":
+        view_dirs = np.asarray(cloud.normals, dtype=np.float32) if cloud.has_normals() else None
+        seg = segment_convex(
+            points, view_dirs, knn=args.knn or 60, min_size=args.min_size, threads=args.threads
+        )
+    else:
+        seg = segment_points(
+            points,
+            knn=args.knn or 100,
+            smoothness_rad=args.smoothness,
+            curvature_threshold=args.curvature,
+            min_size=args.min_size,
+            threads=args.threads,
+        )
     np.save(args.out, seg.labels)
     print(
         f"points={len(points)} segments={seg.n_segments} unassigned={seg.n_unassigned} "

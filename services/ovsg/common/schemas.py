@@ -31,6 +31,11 @@ SelectionStrategy = Literal[
     "min_entropy", "max_score", "mean", "entropy_weighted_mean", "score_weighted_mean", "mode"
 ]
 
+# How the fused cloud becomes objects (ovsg.core.segmentation): "paper" is PCL's region growing as
+# the paper runs it (knn, smoothness_rad, curvature); "convex" merges noise-tolerant patches across
+# convex edges, which keeps curved and composite objects whole on real sensors.
+Segmenter = Literal["paper", "convex"]
+
 
 class SceneParams(BaseModel):
     """Per-scene parameters, sent as the ``params`` JSON form field of an upload."""
@@ -40,10 +45,15 @@ class SceneParams(BaseModel):
     stride: int = Field(1, ge=1, le=1000, description="Use every stride-th frame.")
     voxel_size: float = Field(0.02, gt=0.001, le=0.5, description="Fusion voxel size in metres.")
     depth_trunc: float = Field(4.0, gt=0.1, le=50.0, description="Depth beyond this (m) is ignored.")
-    knn: int = Field(100, ge=3, le=500, description="Neighbours for normals and region growing.")
-    smoothness_rad: float = Field(0.05, gt=0.0, le=3.15, description="Region growing normal angle.")
-    curvature: float = Field(1.0, gt=0.0, description="Region growing curvature threshold.")
-    min_segment_points: int = Field(50, ge=1, description="Smaller segments stay unassigned.")
+    segmenter: Segmenter = Field(
+        "convex", description='"convex" (whole objects, the default) or "paper" (PCL region growing).'
+    )
+    knn: int = Field(100, ge=3, le=500, description='"paper": neighbours for normals and region growing.')
+    smoothness_rad: float = Field(0.05, gt=0.0, le=3.15, description='"paper": region growing normal angle.')
+    curvature: float = Field(1.0, gt=0.0, description='"paper": region growing curvature threshold.')
+    min_segment_points: int = Field(
+        50, ge=1, description='Smaller segments: unassigned ("paper") or absorbed by a neighbour ("convex").'
+    )
     crop_scale: float = Field(1.5, gt=0.1, le=10.0, description="2D bbox scale around a segment.")
     adaptive_crop: bool = Field(
         False, description="Scale crops up for small or distant objects (the paper's suggestion)."

@@ -1,4 +1,8 @@
-"""Normals, curvature and region growing with the semantics of PCL's RegionGrowing (smooth mode).
+"""Segmentation of the fused cloud: "paper" (segment_points, PCL's region growing exactly) and
+"convex" (segment_convex, the default: whole objects on noisy real scans; docs/segmentation.md).
+
+segment_points: normals, curvature and region growing with the semantics of PCL's RegionGrowing
+(smooth mode).
 
 Normals and curvature come from the covariance of each point's k nearest neighbours (the point
 included), curvature = l0 / (l0 + l1 + l2) as in PCL's NormalEstimation. Region growing visits
@@ -18,9 +22,11 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from ..common.errors import InvalidInput
-from . import _seg_growing, _seg_knn
+from . import _seg_convex, _seg_growing, _seg_knn
 
 # Mean points per occupied grid cell that the cell size is tuned to (search speed only; the k-NN is
 # exact for any cell size). Measured on the 1 cm redkitchen cloud, see docs/segmentation.md.
@@ -148,6 +154,21 @@ def warm_up() -> None:
     """
     grid = np.stack(np.meshgrid(np.arange(8), np.arange(8), np.arange(2)), -1).reshape(-1, 3)
     segment_points(grid.astype(np.float32), knn=10, min_size=1)
+    segment_convex(grid.astype(np.float32), knn=10, min_size=1)
+
+
+def _checked(points: np.ndarray, knn: int) -> np.ndarray:
+    """The cloud as contiguous float32, or InvalidInput saying what is wrong with it."""
+    points = np.asarray(points)
+    if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:
+        raise InvalidInput(f"points must have shape (N, 3) with N > 0, got {points.shape}")
+    if not np.isfinite(points).all():
+        raise InvalidInput("points contain NaN or infinite coordinates")
+    if knn < 3:
+        raise InvalidInput(f"knn must be at least 3 (a plane needs 3 points), got {knn}")
+    if len(points) >= 2**31:
+        raise InvalidInput("at most 2^31 - 1 points are supported (int32 indices)")
+    return np.ascontiguousarray(points, dtype=np.float32)
 
 
 def segment_points(
@@ -160,16 +181,7 @@ def segment_points(
     threads: int | None = None,
 ) -> Segmentation:
     """Segment an (N, 3) cloud by region growing over its k nearest neighbours (see module doc)."""
-    points = np.asarray(points)
-    if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:
-        raise InvalidInput(f"points must have shape (N, 3) with N > 0, got {points.shape}")
-    if not np.isfinite(points).all():
-        raise InvalidInput("points contain NaN or infinite coordinates")
-    if knn < 3:
-        raise InvalidInput(f"knn must be at least 3 (a plane needs 3 points), got {knn}")
-    if len(points) >= 2**31:
-        raise InvalidInput("at most 2^31 - 1 points are supported (int32 indices)")
-    points = np.ascontiguousarray(points, dtype=np.float32)
+    points = _checked(points, knn)
     k = min(knn, len(points))
     with _numba_threads(threads):
         start = time.perf_counter()
@@ -182,6 +194,102 @@ def segment_points(
             nbr, n_smooth, curvature, _seed_order(curvature, order), np.float32(curvature_threshold)
         )
         labels_grid, n_segments = _relabel(raw, sizes, min_size, max_size)
+        labels = np.empty(len(points), dtype=np.int32)
+        labels[order] = labels_grid
+        normals_out = np.empty_like(normals)
+        normals_out[order] = normals
+        curvature_out = np.empty_like(curvature)
+        curvature_out[order] = curvature
+        end = time.perf_counter()
+    return Segmentation(
+        labels=labels,
+        normals=normals_out,
+        curvature=curvature_out,
+        n_segments=n_segments,
+        n_unassigned=int(np.count_nonzero(labels < 0)),
+        seconds_normals=mid - start,
+        seconds_growing=end - mid,
+    )
+
+
+def segment_convex(
+    points: np.ndarray,
+    view_dirs: np.ndarray | None = None,
+    knn: int = 60,
+    patch_angle_rad: float = 0.2,
+    seed_angle_rad: float = 0.6,
+    patch_curvature: float = 0.1,
+    patch_points: int = 20,
+    concave_tolerance: float = 0.15,
+    concave_share: float = 0.3,
+    min_edges: int = 3,
+    min_size: int = 50,
+    threads: int | None = None,
+) -> Segmentation:
+    """Segment an (N, 3) cloud into whole objects: noise-tolerant patches merged across convex edges.
+
+    1. k-NN normals and curvature (as segment_points), oriented towards ``view_dirs`` (per point, the
+       direction it was seen from; None: towards the cloud's centroid).
+    2. Patches: region growing over edges whose oriented normals differ by <= patch_angle_rad, a
+       point staying within seed_angle_rad of its patch's seed; points above patch_curvature join
+       but do not expand (so patches stop at creases).
+    3. Adjacent patches of >= patch_points each, sharing >= min_edges kNN edges of which at most
+       concave_share are concave (LCCP's test on the edge's two points, concave below
+       -concave_tolerance), are merged (connected components). Concave creases (an object standing
+       on the floor or a table, a wall's corner) separate; convex ones (a box's edges) do not.
+    4. Segments under min_size and the points of small patches are absorbed, point by point, into
+       the most common segment among their nearest neighbours (within 3x the median point spacing);
+       points with none stay unassigned (-1).
+    """
+    points = _checked(points, knn)
+    k = min(knn, len(points))
+    with _numba_threads(threads):
+        start = time.perf_counter()
+        order, nbr, normals, curvature = _knn_normals(points, k)
+        mid = time.perf_counter()
+        xyz = points[order]
+        if view_dirs is None:
+            dirs = (points.mean(axis=0) - xyz).astype(np.float32)
+        else:
+            dirs = np.ascontiguousarray(np.asarray(view_dirs, dtype=np.float32)[order])
+        _seg_convex.orient(normals, dirs)
+        smooth = np.empty_like(nbr)
+        count = _seg_convex.smooth_neighbours(nbr, k, normals, np.float32(np.cos(patch_angle_rad)), smooth)
+        patches, patch_sizes = _seg_convex.grow_patches(
+            smooth,
+            count,
+            normals,
+            curvature,
+            _seed_order(curvature, order),
+            np.float32(patch_curvature),
+            np.float32(np.cos(seed_angle_rad)),
+        )
+        del smooth
+        m = min(k, 12)  # the nearest neighbours that count as adjacent
+        big = patch_sizes >= patch_points
+        keys, convexity = _seg_convex.boundary_edges(nbr, m, patches, big, xyz, normals)
+        pairs, inverse, n_edges = np.unique(keys, return_inverse=True, return_counts=True)
+        n_concave = np.bincount(inverse, weights=convexity < -concave_tolerance, minlength=len(pairs))
+        n_patches = len(patch_sizes)
+        first, second = pairs // n_patches, pairs % n_patches
+        merge = (n_edges >= min_edges) & (n_concave <= concave_share * n_edges)
+        graph = coo_matrix(
+            (np.ones(int(merge.sum())), (first[merge], second[merge])), shape=(n_patches, n_patches)
+        )
+        _, component = connected_components(graph, directed=False)
+        raw = component[patches].astype(np.int32)
+        raw[~big[patches] | (np.bincount(raw)[raw] < min_size)] = -1
+        spacing = float(np.median(np.linalg.norm(xyz - xyz[nbr[:, 1]], axis=1)))
+        _seg_convex.absorb(nbr, m, raw, xyz, 3.0 * spacing, 50)
+        # Number the segments by decreasing size (each holds >= min_size: absorbing only adds).
+        assigned = raw >= 0
+        _, dense = np.unique(raw[assigned], return_inverse=True)
+        sizes = np.bincount(dense)
+        rank = np.empty(len(sizes), dtype=np.int32)
+        rank[np.argsort(-sizes, kind="stable")] = np.arange(len(sizes), dtype=np.int32)
+        labels_grid = np.full(len(points), -1, dtype=np.int32)
+        labels_grid[assigned] = rank[dense]
+        n_segments = len(sizes)
         labels = np.empty(len(points), dtype=np.int32)
         labels[order] = labels_grid
         normals_out = np.empty_like(normals)

@@ -18,7 +18,7 @@ from .crops import crop_and_resize
 from .datasets.base import RGBDDataset
 from .fusion import FusedCloud, fuse_frames
 from .relations import RelationParams, camera_up, estimate_up, params_dict, scene_relations
-from .segmentation import Segmentation, segment_points
+from .segmentation import Segmentation, segment_convex, segment_points
 from .views import ViewParams, ViewTable, associate_views
 
 ProgressFn = Callable[[float], None]
@@ -60,7 +60,9 @@ def fuse(
 
 
 def segment(cloud: FusedCloud, params: SceneParams) -> Segmentation:
-    """The cloud split into segments (object nodes)."""
+    """The cloud split into segments (object nodes) by ``params.segmenter``."""
+    if params.segmenter == "convex":
+        return segment_convex(cloud.points, cloud.view_dirs, min_size=params.min_segment_points)
     return segment_points(
         cloud.points,
         knn=params.knn,

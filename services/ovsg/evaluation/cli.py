@@ -67,6 +67,8 @@ def run(args: argparse.Namespace) -> int:
             answer.raise_for_status()
             objects = http.get(f"/v1/scenes/{args.scene_id}/objects")
             objects.raise_for_status()
+            record = http.get(f"/v1/scenes/{args.scene_id}")
+            record.raise_for_status()
     except httpx.HTTPStatusError as e:
         request, response = e.request, e.response
         print(
@@ -77,6 +79,13 @@ def run(args: argparse.Namespace) -> int:
     except (httpx.HTTPError, OvsgError) as e:
         print(f"ovsg eval: {e}", file=sys.stderr)
         return 1
+    segmenter = record.json().get("params", {}).get("segmenter")
+    if args.protocol == "paper" and segmenter != "paper":
+        print(
+            f"ovsg eval: note: the scene was segmented by {segmenter!r}; the paper's numbers are "
+            'reproduced with params {"segmenter": "paper"}',
+            file=sys.stderr,
+        )
     xyz, _rgb, segment = decode_ply(cloud.content)
     # An object that got no view has a zero feature: whatever label it scores 0 with is no prediction.
     seen = {int(o["id"]) for o in objects.json() if o.get("best_view") is not None}

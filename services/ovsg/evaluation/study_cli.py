@@ -40,7 +40,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument(
         "--entropy-prompts", default=None, help="entropy prompt list, same forms (default: the model's)"
     )
-    parser.add_argument("--params", default=None, help="SceneParams as JSON, e.g. '{\"stride\": 10}'")
+    parser.add_argument(
+        "--params",
+        default=None,
+        help='SceneParams as JSON, e.g. \'{"stride": 10}\'; segmenter defaults to "paper" here',
+    )
     parser.add_argument(
         "--crop-scales",
         default=None,
@@ -67,8 +71,9 @@ def _parse_params(text: str | None):
     from ..common.schemas import SceneParams
 
     try:
-        return SceneParams.model_validate(json.loads(text)) if text else SceneParams()
-    except (json.JSONDecodeError, ValidationError) as e:
+        # The studies reproduce the paper: its segmentation unless --params names another.
+        return SceneParams.model_validate({"segmenter": "paper", **(json.loads(text) if text else {})})
+    except (json.JSONDecodeError, ValidationError, TypeError) as e:
         raise InvalidInput(f"--params: {e}") from e
 
 

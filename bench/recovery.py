@@ -1,0 +1,149 @@
+"""Object recovery: the "paper" segmenter (PCL's region growing) against "convex", side by side.
+
+    python bench/recovery.py [--seeds 0 1 2] [--redkitchen] [--png-dir DIR] [--threads 1]
+
+Synthetic: the cluttered room of tests/synthetic/clutter.py per seed, clean and seen through the
+Kinect-like sensor model (tests/synthetic/sensor.py), fused by the pipeline's fusion at the default
+2 cm voxel; per segmenter the recovery metric of tests/synthetic/recovery.py (objects recovered at
+IoU >= 0.5, pieces per object, share of object points unassigned, objects merged into floor/walls).
+Each segmenter runs with its default parameters (SceneParams' defaults, min_segment_points 50).
+Real: 7-Scenes redkitchen (../shared/data), every 5th frame, 1 cm voxel, depth cut at 4 m, fused
+by the pipeline's fusion: unassigned share, segments of >= 100 points, the largest segment's share
+of the scene, segmentation seconds after warm-up; with --png-dir a top-down picture per segmenter.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "services"))
+
+from ovsg.common.schemas import SceneParams  # noqa: E402
+from ovsg.core import stages  # noqa: E402
+from ovsg.core.fusion import FusedCloud  # noqa: E402
+from ovsg.core.relations import camera_up, estimate_up  # noqa: E402
+from ovsg.core.segmentation import Segmentation, warm_up  # noqa: E402
+from tests.synthetic.clutter import make_cluttered_room  # noqa: E402
+from tests.synthetic.recovery import fuse_scene, point_truth, recovery, structure_ids  # noqa: E402
+from tests.synthetic.scene import with_sensor  # noqa: E402
+from tests.synthetic.sensor import SensorModel  # noqa: E402
+
+SEGMENTERS = ("paper", "convex")
+REDKITCHEN = Path("/work/shared/data/7scenes-redkitchen")
+
+
+def segment(cloud: FusedCloud, segmenter: str) -> tuple[Segmentation, float]:
+    params = SceneParams(segmenter=segmenter)  # type: ignore[arg-type]
+    start = time.perf_counter()
+    seg = stages.segment(cloud, params)
+    return seg, time.perf_counter() - start
+
+
+def synthetic(seeds: list[int]) -> None:
+    print(
+        f"{'room':14} {'segmenter':9} {'recovered':>9} {'pieces':>6} {'unassigned':>10} "
+        f"{'merged':>6} {'seconds':>7}"
+    )
+    rows: dict[tuple[bool, str], list] = {}
+    for seed in seeds:
+        for noisy in (False, True):
+            scene = make_cluttered_room(seed)
+            if noisy:
+                scene = with_sensor(scene, SensorModel(), seed)
+            cloud = fuse_scene(scene, SceneParams().voxel_size)
+            truth = point_truth(scene, cloud.points)
+            names = {o.id: o.name for o in scene.objects}
+            for segmenter in SEGMENTERS:
+                seg, seconds = segment(cloud, segmenter)
+                score = recovery(truth, seg.labels, names, structure_ids(scene))
+                rows.setdefault((noisy, segmenter), []).append(score)
+                room = f"seed {seed} {'noisy' if noisy else 'clean'}"
+                print(
+                    f"{room:14} {segmenter:9} {score.recovered:9.0%} {score.pieces:6.2f} "
+                    f"{score.unassigned:10.1%} {score.merged_into_structure:6d} {seconds:7.2f}"
+                )
+    print("medians over seeds:")
+    for (noisy, segmenter), scores in rows.items():
+        print(
+            f"  {'noisy' if noisy else 'clean'} {segmenter:7}: recovered "
+            f"{statistics.median(s.recovered for s in scores):.0%}, pieces "
+            f"{statistics.median(s.pieces for s in scores):.2f}, unassigned "
+            f"{statistics.median(s.unassigned for s in scores):.1%}, merged into floor/walls "
+            f"{statistics.median(s.merged_into_structure for s in scores)}"
+        )
+
+
+def top_down_png(
+    points: np.ndarray, labels: np.ndarray, up: np.ndarray, path: Path, pixel: float = 0.01
+) -> None:
+    """The cloud seen from above (the highest point per pixel), coloured by segment; unassigned grey."""
+    from PIL import Image
+
+    up = up / np.linalg.norm(up)
+    east = np.cross(up, [1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 1.0, 0.0])
+    east /= np.linalg.norm(east)
+    north = np.cross(up, east)
+    uv = points @ np.stack([east, north], 1)
+    uv = np.floor((uv - uv.min(axis=0)) / pixel).astype(np.int64)
+    order = np.argsort(points @ up)  # lowest first, so the highest point of each pixel is drawn last
+    palette = np.random.default_rng(0).integers(40, 256, size=(int(labels.max()) + 2, 3)).astype(np.uint8)
+    colour = np.where((labels >= 0)[:, None], palette[labels.clip(min=0)], np.uint8(90))
+    image = np.full((uv[:, 1].max() + 1, uv[:, 0].max() + 1, 3), 255, np.uint8)
+    image[uv[order, 1], uv[order, 0]] = colour[order]
+    Image.fromarray(image).save(path)
+
+
+def redkitchen(png_dir: Path | None) -> None:
+    from ovsg.core.datasets import open_dataset
+
+    params = SceneParams(stride=5, voxel_size=0.01, depth_trunc=4.0)
+    dataset = open_dataset(REDKITCHEN, "7scenes")
+    plan = stages.select_frames(dataset, params)
+    start = time.perf_counter()
+    cloud = stages.fuse(dataset, plan, params)
+    n = len(cloud.points)
+    print(
+        f"redkitchen: {len(plan.positions)} frames fused to {n:,} points "
+        f"in {time.perf_counter() - start:.1f} s"
+    )
+    for segmenter in SEGMENTERS:
+        seg, seconds = segment(cloud, segmenter)
+        sizes = np.bincount(seg.labels[seg.labels >= 0])
+        print(
+            f"  {segmenter:7}: unassigned {seg.n_unassigned / n:.1%}, "
+            f"{int((sizes >= 100).sum())} segments of >= 100 points ({seg.n_segments} in all), "
+            f"largest {sizes.max() / n:.1%} of the scene, {seconds:.2f} s"
+        )
+        if png_dir is not None:
+            png_dir.mkdir(parents=True, exist_ok=True)
+            poses = np.stack([dataset.pose(i) for i in plan.positions])
+            up = np.array(estimate_up(cloud.points, seg.labels, camera_up(poses)).up)
+            top_down_png(cloud.points, seg.labels, up, png_dir / f"segmentation-redkitchen-{segmenter}.png")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--redkitchen", action="store_true", help="also the real frames")
+    parser.add_argument("--png-dir", type=Path, default=None, help="write the redkitchen pictures here")
+    parser.add_argument("--skip-synthetic", action="store_true")
+    args = parser.parse_args()
+    warm_up()
+    if not args.skip_synthetic:
+        synthetic(args.seeds)
+    if args.redkitchen:
+        redkitchen(args.png_dir)
+
+
+if __name__ == "__main__":
+    main()

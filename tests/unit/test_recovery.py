@@ -1,0 +1,157 @@
+"""The sensor model, the cluttered room, the recovery metric (tests/synthetic) and the convex
+segmenter measured with them against the paper's region growing."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+import numpy as np
+import open3d as o3d
+import pytest
+
+from ovsg.cli import segment as segment_cli
+from ovsg.common.errors import InvalidInput
+from ovsg.common.schemas import SceneParams
+from ovsg.core import stages
+from ovsg.core.segmentation import segment_convex, segment_points
+from ovsg.query.uploads import parse_params
+from tests.synthetic.clutter import CLUTTER, make_cluttered_room
+from tests.synthetic.recovery import fuse_scene, point_truth, recovery, structure_ids
+from tests.synthetic.scene import PROBE_COLORS, with_sensor
+from tests.synthetic.sensor import SensorModel
+
+SENSOR = SensorModel()
+
+
+def test_axial_noise_follows_the_kinect_model_and_is_quantised() -> None:
+    depth = np.full((200, 200), 2.0, np.float32)
+    noisy = SENSOR.corrupt_depth(depth, np.random.default_rng(0))
+    kept = noisy[noisy > 0]
+    expected = 0.0012 + 0.0019 * (2.0 - 0.4) ** 2
+    assert SENSOR.sigma(np.array(2.0)) == pytest.approx(expected)
+    assert kept.std() == pytest.approx(expected, rel=0.05)
+    assert np.allclose(kept * 1000, np.rint(kept * 1000), atol=1e-3)  # whole millimetres
+    assert (noisy == 0).mean() == pytest.approx(0.02, abs=0.005)  # dropouts
+
+
+def test_depth_discontinuities_become_holes() -> None:
+    depth = np.full((60, 60), 2.0, np.float32)
+    depth[:, 30:] = 1.0  # a step of 1 m between columns 29 and 30
+    noisy = SensorModel(dropout=0.0).corrupt_depth(depth, np.random.default_rng(0))
+    assert (noisy[:, 29:31] == 0).all()
+    assert (noisy[:, :28] > 0).all() and (noisy[:, 32:] > 0).all()
+    assert (SensorModel(dropout=0.0).corrupt_depth(np.zeros((5, 5)), np.random.default_rng(0)) == 0).all()
+
+
+def test_pose_error_has_the_stated_size() -> None:
+    rng = np.random.default_rng(0)
+    errors = [SENSOR.perturb_pose(np.eye(4), rng) for _ in range(2000)]
+    translation = np.sqrt(np.mean([np.sum(e[:3, 3] ** 2) for e in errors]))
+    angle = np.sqrt(np.mean([math.acos(np.clip((np.trace(e[:3, :3]) - 1) / 2, -1, 1)) ** 2 for e in errors]))
+    assert translation == pytest.approx(0.01, rel=0.1)
+    assert math.degrees(angle) == pytest.approx(0.5, rel=0.1)
+
+
+@pytest.fixture(scope="module")
+def rooms():
+    clean = make_cluttered_room(seed=0)
+    return clean, with_sensor(clean, SENSOR, seed=0)
+
+
+def test_a_noisy_scene_renders_the_same_twice_and_records_poses_with_error(rooms) -> None:
+    clean, noisy = rooms
+    first, again = noisy.render(3), noisy.render(3)
+    assert all(np.array_equal(a, b) for a, b in zip(first, again, strict=True))
+    ideal = clean.render(3)
+    assert np.array_equal(first[2], ideal[2])  # the same truth
+    hit = (first[1] > 0) & (ideal[1] > 0)
+    error = np.abs(first[1][hit] - ideal[1][hit]) / SENSOR.sigma(ideal[1][hit])
+    assert error.mean() == pytest.approx(math.sqrt(2 / math.pi), rel=0.1)  # E|N(0, 1)|
+    offsets = [np.linalg.norm(p[:3, 3] - t[:3, 3]) for p, t in zip(noisy.poses, clean.poses, strict=True)]
+    assert 0.003 < np.mean(offsets) < 0.02
+
+
+def test_the_cluttered_room_shows_every_object_and_colours_six_of_them(rooms) -> None:
+    clean, _ = rooms
+    names = [o.name for o in clean.objects]
+    assert names[6:] == list(CLUTTER)
+    assert sorted(o.color_name for o in clean.objects if o.color_name) == sorted(PROBE_COLORS)
+    seen = set()
+    for i in range(0, len(clean.poses), 4):
+        seen |= set(np.unique(clean.render(i)[2]).tolist())
+    assert {o.id for o in clean.objects if o.name != "ceiling"} <= seen
+
+
+def test_recovery_metric_counts_iou_pieces_unassigned_and_merges() -> None:
+    truth = np.repeat([1, 7, 8], [100, 60, 40])  # floor, two objects
+    names = {1: "floor", 7: "a", 8: "b"}
+    perfect = recovery(truth, np.repeat([0, 1, 2], [100, 60, 40]), names, {1})
+    assert (perfect.recovered, perfect.pieces, perfect.unassigned, perfect.merged_into_structure) == (
+        1,
+        1,
+        0,
+        0,
+    )
+    labels = np.repeat([0, 1, 3, 2, -1], [100, 30, 30, 20, 20])  # a in halves, half of b unassigned
+    split = recovery(truth, labels, names, {1})
+    assert [o.best_iou for o in split.objects] == [0.5, 0.5] and split.recovered == 1.0
+    assert [o.pieces for o in split.objects] == [2, 1] and split.unassigned == pytest.approx(0.2)
+    merged = recovery(truth, np.repeat([0, 0, 1], [100, 60, 40]), names, {1})
+    assert merged.merged_into_structure == 1 and merged.recovered == 0.5
+
+
+@pytest.fixture(scope="module")
+def fused(rooms):
+    out = {}
+    for name, scene in zip(("clean", "noisy"), rooms, strict=True):
+        cloud = fuse_scene(scene, SceneParams().voxel_size)
+        out[name] = (scene, cloud, point_truth(scene, cloud.points))
+    return out
+
+
+@pytest.mark.parametrize("room", ["clean", "noisy"])
+def test_the_convex_segmenter_keeps_objects_whole_where_region_growing_splits_them(fused, room) -> None:
+    scene, cloud, truth = fused[room]
+    names = {o.id: o.name for o in scene.objects}
+    convex = recovery(truth, stages.segment(cloud, SceneParams()).labels, names, structure_ids(scene))
+    paper = recovery(
+        truth, stages.segment(cloud, SceneParams(segmenter="paper")).labels, names, structure_ids(scene)
+    )
+    assert convex.recovered >= 0.8, convex.summary()
+    assert convex.unassigned <= 0.05 and convex.merged_into_structure <= 2, convex.summary()
+    assert paper.recovered <= 0.3 and paper.unassigned >= 0.3, paper.summary()  # the issue's finding
+
+
+def test_segmenter_param_is_validated_and_paper_stays_pcl_region_growing(fused) -> None:
+    assert SceneParams().segmenter == "convex"
+    with pytest.raises(InvalidInput, match=r"params\.segmenter"):
+        parse_params('{"segmenter": "lccp"}')
+    _, cloud, _ = fused["clean"]
+    paper = stages.segment(cloud, SceneParams(segmenter="paper", knn=30))
+    direct = segment_points(cloud.points, knn=30, smoothness_rad=0.05, curvature_threshold=1.0, min_size=50)
+    assert np.array_equal(paper.labels, direct.labels)
+
+
+def test_convex_segmenter_results_do_not_depend_on_threads(fused) -> None:
+    _, cloud, _ = fused["noisy"]
+    one = segment_convex(cloud.points, cloud.view_dirs, threads=1)
+    two = segment_convex(cloud.points, cloud.view_dirs, threads=2)
+    assert np.array_equal(one.labels, two.labels) and one.n_segments == two.n_segments
+    with pytest.raises(InvalidInput):
+        segment_convex(np.zeros((10, 2), np.float32))
+
+
+def test_segment_command_takes_the_convex_method(tmp_path, capsys) -> None:
+    u, v = np.meshgrid(np.arange(30) * 0.01, np.arange(30) * 0.01)
+    plane = np.stack([u.ravel(), v.ravel(), np.zeros(900)], 1)
+    cloud_path, out = tmp_path / "plane.ply", tmp_path / "labels.npy"
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(plane))
+    cloud.normals = o3d.utility.Vector3dVector(np.tile([0.0, 0.0, 1.0], (900, 1)))  # seen from above
+    o3d.io.write_point_cloud(str(cloud_path), cloud)
+    parser = argparse.ArgumentParser()
+    segment_cli.register(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(["segment", str(cloud_path), "--out", str(out), "--method", "convex"])
+    assert args.func(args) == 0
+    assert "points=900 segments=1 unassigned=0 " in capsys.readouterr().out
+    assert (np.load(out) == 0).all()
