@@ -84,10 +84,12 @@ def boundary_edges(nbr, m, labels, mergeable, xyz, normals):
 
 
 @nb.njit(**_JIT)
-def absorb(nbr, m, labels, xyz, max_gap, rounds):
+def absorb(nbr, m, labels, xyz, max_gap, planes, plane_tol, rounds):
     """Give each unlabelled point (-1) the most common label among its first m neighbours within
     max_gap, repeatedly (a round reads the labels of the one before), so that fragments and stray
-    points join the segment they lie against. Returns how many points stay unlabelled."""
+    points join the segment they lie against. A segment with a plane (planes[s] = unit normal,
+    offset; NaN for none: the floor and walls) takes only points within plane_tol of it, so that it
+    cannot eat the legs standing on it. Returns how many points stay unlabelled."""
     n = nbr.shape[0]
     current = labels.copy()
     gap2 = max_gap * max_gap
@@ -108,6 +110,11 @@ def absorb(nbr, m, labels, xyz, max_gap, rounds):
                 dx, dy, dz = xyz[p, 0] - xyz[q, 0], xyz[p, 1] - xyz[q, 1], xyz[p, 2] - xyz[q, 2]
                 if dx * dx + dy * dy + dz * dz > gap2:
                     break  # neighbours come in increasing distance
+                plane = planes[label]
+                if not np.isnan(plane[0]):
+                    off = plane[0] * xyz[p, 0] + plane[1] * xyz[p, 1] + plane[2] * xyz[p, 2] + plane[3]
+                    if abs(off) > plane_tol:
+                        continue
                 for i in range(distinct):
                     if seen[i] == label:
                         votes[i] += 1

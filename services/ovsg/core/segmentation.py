@@ -212,6 +212,47 @@ def segment_points(
     )
 
 
+def _structure_planes(xyz: np.ndarray, labels: np.ndarray, extent: float, thickness: float) -> np.ndarray:
+    """(S, 4) plane (unit normal, offset) of each large planar segment (floor, walls); NaN elsewhere."""
+    keep = labels >= 0
+    n_segments = int(labels.max()) + 1 if keep.any() else 0
+    planes = np.full((max(n_segments, 1), 4), np.nan, dtype=np.float64)
+    if n_segments == 0:
+        return planes
+    lab, pts = labels[keep], xyz[keep].astype(np.float64)
+    count = np.bincount(lab, minlength=n_segments).clip(min=1).astype(np.float64)  # ids may be unused
+    mean = np.stack([np.bincount(lab, pts[:, a], n_segments) for a in range(3)], 1) / count[:, None]
+    centred = pts - mean[lab]
+    cov = np.empty((n_segments, 3, 3))
+    for a in range(3):
+        for b in range(a, 3):
+            cov[:, a, b] = cov[:, b, a] = np.bincount(lab, centred[:, a] * centred[:, b], n_segments) / count
+    values, vectors = np.linalg.eigh(cov)  # ascending
+    flat = (np.sqrt(values[:, 1].clip(min=0)) >= extent) & (np.sqrt(values[:, 0].clip(min=0)) < thickness)
+    normal = vectors[:, :, 0]
+    planes[flat, :3] = normal[flat]
+    planes[flat, 3] = -np.einsum("ij,ij->i", normal[flat], mean[flat])
+    return planes
+
+
+def _leftover_segments(
+    nbr: np.ndarray, labels: np.ndarray, xyz: np.ndarray, gap: float, min_size: int
+) -> np.ndarray:
+    """labels with each connected set (kNN edges within gap) of >= min_size unlabelled points as a
+    new segment."""
+    left = labels < 0
+    rows = np.repeat(np.arange(len(labels)), nbr.shape[1])
+    cols = nbr.ravel()
+    keep = left[rows] & left[cols] & (np.linalg.norm(xyz[rows] - xyz[cols], axis=1) <= gap)
+    graph = coo_matrix((np.ones(int(keep.sum())), (rows[keep], cols[keep])), shape=(len(labels),) * 2)
+    _, part = connected_components(graph, directed=False)
+    sizes = np.bincount(part[left], minlength=part.max() + 1)
+    out = labels.copy()
+    grown = left & (sizes[part] >= min_size)
+    out[grown] = labels.max() + 1 + part[grown]
+    return out
+
+
 def segment_convex(
     points: np.ndarray,
     view_dirs: np.ndarray | None = None,
@@ -223,6 +264,8 @@ def segment_convex(
     concave_tolerance: float = 0.15,
     concave_share: float = 0.3,
     min_edges: int = 3,
+    structure_extent: float = 0.4,
+    structure_thickness: float = 0.03,
     min_size: int = 50,
     threads: int | None = None,
 ) -> Segmentation:
@@ -239,7 +282,9 @@ def segment_convex(
        on the floor or a table, a wall's corner) separate; convex ones (a box's edges) do not.
     4. Segments under min_size and the points of small patches are absorbed, point by point, into
        the most common segment among their nearest neighbours (within 3x the median point spacing);
-       points with none stay unassigned (-1).
+       points with none stay unassigned (-1). Floor and walls (planar segments whose points spread
+       by a standard deviation >= structure_extent metres along both in-plane axes and <
+       structure_thickness across) take only points within structure_thickness of their plane.
     """
     points = _checked(points, knn)
     k = min(knn, len(points))
@@ -280,7 +325,13 @@ def segment_convex(
         raw = component[patches].astype(np.int32)
         raw[~big[patches] | (np.bincount(raw)[raw] < min_size)] = -1
         spacing = float(np.median(np.linalg.norm(xyz - xyz[nbr[:, 1]], axis=1)))
-        _seg_convex.absorb(nbr, m, raw, xyz, 3.0 * spacing, 50)
+        planes = _structure_planes(xyz, raw, structure_extent, structure_thickness)
+        gap = 3.0 * spacing
+        if _seg_convex.absorb(nbr, m, raw, xyz, gap, planes, structure_thickness, 50):
+            # What no segment could take (legs seen only against the floor): its connected parts of
+            # >= min_size are segments of their own, the crumbs go to any neighbour.
+            raw = _leftover_segments(nbr[:, :m], raw, xyz, gap, min_size)
+            _seg_convex.absorb(nbr, m, raw, xyz, gap, np.full((1, 4), np.nan), 0.0, 50)
         # Number the segments by decreasing size (each holds >= min_size: absorbing only adds).
         assigned = raw >= 0
         _, dense = np.unique(raw[assigned], return_inverse=True)
