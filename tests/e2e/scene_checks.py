@@ -31,9 +31,11 @@ def majority_instance(scene: SyntheticScene, xyz: np.ndarray, segment: np.ndarra
     return int(np.bincount(ids).argmax()) if len(ids) else 0
 
 
-def upload_and_check_colours(client: OvsgClient, scene: SyntheticScene, archive: Path) -> str:
+def upload_and_check_colours(
+    client: OvsgClient, scene: SyntheticScene, archive: Path, params: dict | None = None
+) -> str:
     """Runs the scenario and returns the scene id; every assertion names what went wrong."""
-    created = client.upload(archive, name="synthetic-room", params=E2E_PARAMS)
+    created = client.upload(archive, name="synthetic-room", params=E2E_PARAMS if params is None else params)
     record = client.wait(created["id"], timeout=300)
     assert record["status"] == "ready", f"scene did not become ready: {record}"
     stats = record["stats"]

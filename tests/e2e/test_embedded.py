@@ -12,6 +12,10 @@ from ovsg.common import artifacts
 from ovsg_client import OvsgClient, OvsgClientError
 from tests.conftest import free_port
 from tests.procs import ServiceProcess
+from tests.synthetic.clutter import make_cluttered_room
+from tests.synthetic.scene import with_sensor
+from tests.synthetic.sensor import SensorModel
+from tests.synthetic.writers import make_archive, write_7scenes
 
 from .scene_checks import build_archive, majority_instance, upload_and_check_colours
 
@@ -36,6 +40,16 @@ def test_synthetic_room_replica_layout(server, tmp_path) -> None:
     client, _, _, _ = server
     scene, archive = build_archive(tmp_path, "replica", "zip")
     upload_and_check_colours(client, scene, archive)
+
+
+def test_every_coloured_object_of_a_noisy_cluttered_room_is_found_by_its_colour(server, tmp_path) -> None:
+    """Default params (the convex segmenter): balls, a bowl, a vase on a table, a chair with back and
+    legs, a stool and a cushion, seen through the Kinect-like sensor model with pose error."""
+    client, _, _, _ = server
+    scene = with_sensor(make_cluttered_room(seed=1, n_frames=36), SensorModel(), seed=1)
+    root = write_7scenes(scene, tmp_path / "cluttered")
+    archive = make_archive(root, tmp_path / "cluttered.zip", "zip")
+    upload_and_check_colours(client, scene, archive, params={})
 
 
 def test_synthetic_room_7scenes_layout_as_tar_gz(server, tmp_path) -> None:

@@ -118,7 +118,7 @@ def test_the_convex_segmenter_keeps_objects_whole_where_region_growing_splits_th
     paper = recovery(
         truth, stages.segment(cloud, SceneParams(segmenter="paper")).labels, names, structure_ids(scene)
     )
-    assert convex.recovered >= 0.8, convex.summary()
+    assert convex.recovered >= 0.9, convex.summary()
     assert convex.unassigned <= 0.05 and convex.merged_into_structure <= 2, convex.summary()
     assert paper.recovered <= 0.3 and paper.unassigned >= 0.3, paper.summary()  # the finding
 

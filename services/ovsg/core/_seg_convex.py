@@ -48,16 +48,15 @@ def smooth_neighbours(nbr, m, normals, cos_threshold, out):
 
 
 @nb.njit(**_JIT)
-def boundary_edges(nbr, m, labels, mergeable, xyz, normals):
+def boundary_edges(nbr, m, labels, n_labels, mergeable, xyz, normals):
     """Every kNN edge p -> q (q among p's first m) between two mergeable patches: (pair key,
     convexity).
 
-    Key a * n_patches + b with a < b. Convexity (n_p - n_q) . (x_p - x_q) / |x_p - x_q|: > 0 where the
+    Key a * n_labels + b with a < b. Convexity (n_p - n_q) . (x_p - x_q) / |x_p - x_q|: > 0 where the
     surface bends away from the viewer (convex), < 0 into a concave crease (LCCP's criterion, Stein
     et al. 2014, on the two points of the edge); on a sphere of radius r it is |x_p - x_q| / r.
     """
     n = nbr.shape[0]
-    n_patches = labels.max() + 1
     keys = np.empty(n * m, dtype=np.int64)
     convexity = np.empty(n * m, dtype=np.float32)
     e = 0
@@ -77,19 +76,21 @@ def boundary_edges(nbr, m, labels, mergeable, xyz, normals):
                 + (normals[p, 1] - normals[q, 1]) * dy
                 + (normals[p, 2] - normals[q, 2]) * dz
             )
-            keys[e] = min(a, b) * n_patches + max(a, b)
+            keys[e] = min(a, b) * n_labels + max(a, b)
             convexity[e] = s / max(length, 1e-12)
             e += 1
     return keys[:e], convexity[:e]
 
 
 @nb.njit(**_JIT)
-def absorb(nbr, m, labels, xyz, max_gap, planes, plane_tol, rounds):
+def absorb(nbr, m, labels, xyz, normals, max_gap, concave_tolerance, planes, plane_tol, planes_only, rounds):
     """Give each unlabelled point (-1) the most common label among its first m neighbours within
-    max_gap, repeatedly (a round reads the labels of the one before), so that fragments and stray
-    points join the segment they lie against. A segment with a plane (planes[s] = unit normal,
+    max_gap over an edge that is not concave (convexity >= -concave_tolerance, see boundary_edges),
+    repeatedly (a round reads the labels of the one before), so that fragments and stray points join
+    the segment they lie against. A segment with a plane (planes[s] = unit normal,
     offset; NaN for none: the floor and walls) takes only points within plane_tol of it, so that it
-    cannot eat the legs standing on it. Returns how many points stay unlabelled."""
+    cannot eat the legs standing on it; with planes_only, only those segments absorb. Returns how
+    many points stay unlabelled."""
     n = nbr.shape[0]
     current = labels.copy()
     gap2 = max_gap * max_gap
@@ -108,10 +109,21 @@ def absorb(nbr, m, labels, xyz, max_gap, planes, plane_tol, rounds):
                 if label < 0:
                     continue
                 dx, dy, dz = xyz[p, 0] - xyz[q, 0], xyz[p, 1] - xyz[q, 1], xyz[p, 2] - xyz[q, 2]
-                if dx * dx + dy * dy + dz * dz > gap2:
+                d2 = dx * dx + dy * dy + dz * dz
+                if d2 > gap2:
                     break  # neighbours come in increasing distance
+                bend = (
+                    (normals[p, 0] - normals[q, 0]) * dx
+                    + (normals[p, 1] - normals[q, 1]) * dy
+                    + (normals[p, 2] - normals[q, 2]) * dz
+                )
+                if bend < -concave_tolerance * np.sqrt(d2):
+                    continue
                 plane = planes[label]
-                if not np.isnan(plane[0]):
+                if np.isnan(plane[0]):
+                    if planes_only:
+                        continue
+                else:
                     off = plane[0] * xyz[p, 0] + plane[1] * xyz[p, 1] + plane[2] * xyz[p, 2] + plane[3]
                     if abs(off) > plane_tol:
                         continue

@@ -235,15 +235,61 @@ def _structure_planes(xyz: np.ndarray, labels: np.ndarray, extent: float, thickn
     return planes
 
 
-def _leftover_segments(
-    nbr: np.ndarray, labels: np.ndarray, xyz: np.ndarray, gap: float, min_size: int
+def _merge_convex(
+    nbr: np.ndarray,
+    m: int,
+    labels: np.ndarray,
+    mergeable: np.ndarray,
+    xyz: np.ndarray,
+    normals: np.ndarray,
+    concave_tolerance: float,
+    concave_share: float,
+    min_edges: int,
+    smaller_at_most: int | None = None,
 ) -> np.ndarray:
-    """labels with each connected set (kNN edges within gap) of >= min_size unlabelled points as a
-    new segment."""
+    """labels (>= 0, or -1: none) with adjacent mergeable regions joined where at most concave_share
+    of the >= min_edges kNN edges between them are concave (connected components); with
+    smaller_at_most, only pairs whose smaller region has at most that many points."""
+    n_labels = int(labels.max()) + 2  # the last stands for -1
+    labels = np.where(labels < 0, n_labels - 1, labels).astype(np.int32)
+    mergeable = np.append(mergeable, False)
+    keys, convexity = _seg_convex.boundary_edges(nbr, m, labels, n_labels, mergeable, xyz, normals)
+    pairs, inverse, n_edges = np.unique(keys, return_inverse=True, return_counts=True)
+    n_concave = np.bincount(inverse, weights=convexity < -concave_tolerance, minlength=len(pairs))
+    merge = (n_edges >= min_edges) & (n_concave <= concave_share * n_edges)
+    if smaller_at_most is not None:
+        sizes = np.bincount(labels, minlength=n_labels)
+        merge &= np.minimum(sizes[pairs // n_labels], sizes[pairs % n_labels]) <= smaller_at_most
+    graph = coo_matrix(
+        (np.ones(int(merge.sum())), (pairs[merge] // n_labels, pairs[merge] % n_labels)),
+        shape=(n_labels, n_labels),
+    )
+    _, component = connected_components(graph, directed=False)
+    out = component[labels].astype(np.int32)
+    out[labels == n_labels - 1] = -1
+    return out
+
+
+def _leftover_segments(
+    nbr: np.ndarray,
+    labels: np.ndarray,
+    xyz: np.ndarray,
+    gap: float,
+    min_size: int,
+    normals: np.ndarray | None = None,
+    concave_tolerance: float = 0.0,
+) -> np.ndarray:
+    """labels with each connected set of >= min_size unlabelled points as a new segment: connected
+    by kNN edges within gap (with normals: only edges that are not concave)."""
     left = labels < 0
-    rows = np.repeat(np.arange(len(labels)), nbr.shape[1])
-    cols = nbr.ravel()
-    keep = left[rows] & left[cols] & (np.linalg.norm(xyz[rows] - xyz[cols], axis=1) <= gap)
+    rows = np.repeat(np.flatnonzero(left), nbr.shape[1])
+    cols = nbr[left].ravel()
+    offset = xyz[rows] - xyz[cols]
+    length = np.linalg.norm(offset, axis=1)
+    keep = left[cols] & (length <= gap)
+    if normals is not None:
+        bend = np.einsum("ij,ij->i", normals[rows] - normals[cols], offset)
+        keep &= bend >= -concave_tolerance * length
     graph = coo_matrix((np.ones(int(keep.sum())), (rows[keep], cols[keep])), shape=(len(labels),) * 2)
     _, part = connected_components(graph, directed=False)
     sizes = np.bincount(part[left], minlength=part.max() + 1)
@@ -264,8 +310,10 @@ def segment_convex(
     concave_tolerance: float = 0.15,
     concave_share: float = 0.3,
     min_edges: int = 3,
-    structure_extent: float = 0.4,
+    structure_extent: float = 0.25,
     structure_thickness: float = 0.03,
+    absorb_rounds: int = 2,
+    fragment_points: int = 100,
     min_size: int = 50,
     threads: int | None = None,
 ) -> Segmentation:
@@ -280,11 +328,17 @@ def segment_convex(
        concave_share are concave (LCCP's test on the edge's two points, concave below
        -concave_tolerance), are merged (connected components). Concave creases (an object standing
        on the floor or a table, a wall's corner) separate; convex ones (a box's edges) do not.
-    4. Segments under min_size and the points of small patches are absorbed, point by point, into
-       the most common segment among their nearest neighbours (within 3x the median point spacing);
-       points with none stay unassigned (-1). Floor and walls (planar segments whose points spread
-       by a standard deviation >= structure_extent metres along both in-plane axes and <
-       structure_thickness across) take only points within structure_thickness of their plane.
+    4. Floor and walls (merged segments that are planar: standard deviation < structure_thickness
+       across, >= structure_extent metres along both in-plane axes) take the unassigned points
+       within structure_thickness of their plane. The other segments grow by absorb_rounds rounds
+       into the unassigned points next to them (a point takes the most common label among its 12
+       nearest neighbours within 3x the median spacing, over edges that are not concave).
+    5. What is left (curved objects too small for a patch: a ball, a bowl) is split into parts
+       connected by edges that are not concave; parts of >= min_size become segments, and segments
+       under min_size are absorbed as in 4 (floor and walls only on their plane), then anywhere.
+    6. Segments of <= fragment_points are merged into neighbours as in 3 (not floor or walls).
+    Adjacency is always the 12 nearest neighbours. Labels: 0 = largest segment; -1 only for points
+    with no segment within reach.
     """
     points = _checked(points, knn)
     k = min(knn, len(points))
@@ -312,26 +366,30 @@ def segment_convex(
         del smooth
         m = min(k, 12)  # the nearest neighbours that count as adjacent
         big = patch_sizes >= patch_points
-        keys, convexity = _seg_convex.boundary_edges(nbr, m, patches, big, xyz, normals)
-        pairs, inverse, n_edges = np.unique(keys, return_inverse=True, return_counts=True)
-        n_concave = np.bincount(inverse, weights=convexity < -concave_tolerance, minlength=len(pairs))
-        n_patches = len(patch_sizes)
-        first, second = pairs // n_patches, pairs % n_patches
-        merge = (n_edges >= min_edges) & (n_concave <= concave_share * n_edges)
-        graph = coo_matrix(
-            (np.ones(int(merge.sum())), (first[merge], second[merge])), shape=(n_patches, n_patches)
-        )
-        _, component = connected_components(graph, directed=False)
-        raw = component[patches].astype(np.int32)
+        vote = (concave_tolerance, concave_share, min_edges)
+        raw = _merge_convex(nbr, m, patches, big, xyz, normals, *vote)
         raw[~big[patches] | (np.bincount(raw)[raw] < min_size)] = -1
         spacing = float(np.median(np.linalg.norm(xyz - xyz[nbr[:, 1]], axis=1)))
         planes = _structure_planes(xyz, raw, structure_extent, structure_thickness)
         gap = 3.0 * spacing
-        if _seg_convex.absorb(nbr, m, raw, xyz, gap, planes, structure_thickness, 50):
+        # Floor and walls take the stray points on their planes first; then small curved objects (a
+        # ball, a bowl at 2 cm voxels), which have no large patch, keep their points, connected
+        # without a concave edge, as segments of their own before anything absorbs them.
+        tol, thick = concave_tolerance, structure_thickness
+        _seg_convex.absorb(nbr, m, raw, xyz, normals, gap, tol, planes, thick, True, 50)
+        _seg_convex.absorb(nbr, m, raw, xyz, normals, gap, tol, planes, thick, False, absorb_rounds)
+        raw = _leftover_segments(nbr[:, :m], raw, xyz, gap, min_size, normals, concave_tolerance)
+        planes = np.concatenate([planes, np.full((int(raw.max()) + 1 - len(planes), 4), np.nan)])
+        if _seg_convex.absorb(nbr, m, raw, xyz, normals, gap, np.inf, planes, thick, False, 50):
             # What no segment could take (legs seen only against the floor): its connected parts of
             # >= min_size are segments of their own, the crumbs go to any neighbour.
             raw = _leftover_segments(nbr[:, :m], raw, xyz, gap, min_size)
-            _seg_convex.absorb(nbr, m, raw, xyz, gap, np.full((1, 4), np.nan), 0.0, 50)
+            free = np.full((int(raw.max()) + 1, 4), np.nan)
+            _seg_convex.absorb(nbr, m, raw, xyz, normals, gap, np.inf, free, 0.0, False, 50)
+        # Segments now cover what small patches could not vote for: merge across convex edges again.
+        structure = np.zeros(int(raw.max()) + 1, dtype=bool)
+        structure[: len(planes)] = ~np.isnan(planes[: len(structure), 0])
+        raw = _merge_convex(nbr, m, raw, ~structure, xyz, normals, *vote, fragment_points)
         # Number the segments by decreasing size (each holds >= min_size: absorbing only adds).
         assigned = raw >= 0
         _, dense = np.unique(raw[assigned], return_inverse=True)
