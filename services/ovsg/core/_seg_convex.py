@@ -91,21 +91,32 @@ def absorb(nbr, m, labels, xyz, normals, max_gap, concave_tolerance, planes, pla
     offset; NaN for none: the floor and walls) takes only points within plane_tol of it, so that it
     cannot eat the legs standing on it; with planes_only, only those segments absorb. Returns how
     many points stay unlabelled."""
-    n = nbr.shape[0]
     current = labels.copy()
+    todo = np.flatnonzero(current < 0).astype(np.int32)
+    gained = np.empty(todo.shape[0], dtype=np.int32)  # the labels a round hands out, set after it
     gap2 = max_gap * max_gap
     seen = np.empty(m, dtype=np.int32)
     votes = np.empty(m, dtype=np.int32)
-    for _ in range(rounds):
-        previous = current.copy()
+    # Round in which each point got its label (0: before); a point none of whose neighbours was
+    # labelled in the last round cannot vote differently from then, and is skipped.
+    stamp = np.zeros(current.shape[0], dtype=np.int32)
+    for r in range(1, rounds + 1):
         changed = 0
-        for p in range(n):
-            if previous[p] >= 0:
-                continue
+        for t in range(todo.shape[0]):
+            p = todo[t]
+            gained[t] = -1
+            if r > 1:
+                fresh = False
+                for j in range(1, m):
+                    if stamp[nbr[p, j]] == r - 1:
+                        fresh = True
+                        break
+                if not fresh:
+                    continue
             distinct = 0
             for j in range(1, m):
                 q = nbr[p, j]
-                label = previous[q]
+                label = current[q]
                 if label < 0:
                     continue
                 dx, dy, dz = xyz[p, 0] - xyz[q, 0], xyz[p, 1] - xyz[q, 1], xyz[p, 2] - xyz[q, 2]
@@ -140,12 +151,64 @@ def absorb(nbr, m, labels, xyz, normals, max_gap, concave_tolerance, planes, pla
                 for i in range(1, distinct):
                     if votes[i] > votes[best]:
                         best = i
-                current[p] = seen[best]
+                gained[t] = seen[best]
                 changed += 1
         if changed == 0:
             break
+        kept = 0
+        for t in range(todo.shape[0]):
+            if gained[t] >= 0:
+                current[todo[t]] = gained[t]
+                stamp[todo[t]] = r
+            else:
+                todo[kept] = todo[t]
+                kept += 1
+        todo = todo[:kept]
     labels[:] = current
-    return np.count_nonzero(current < 0)
+    return todo.shape[0]
+
+
+@nb.njit(**_JIT)
+def _root(parent, i):
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]  # path halving
+        i = parent[i]
+    return i
+
+
+@nb.njit(**_JIT)
+def unlabelled_parts(nbr, m, labels, xyz, normals, max_gap, concave_tolerance):
+    """Connected parts of the unlabelled points (-1) over their first m neighbours within max_gap,
+    along edges that are not concave (union-find). Returns a part root per point (-1 if labelled)."""
+    n = nbr.shape[0]
+    parent = np.arange(n, dtype=np.int32)
+    gap2 = max_gap * max_gap
+    for p in range(n):
+        if labels[p] >= 0:
+            continue
+        for j in range(1, m):
+            q = nbr[p, j]
+            if labels[q] >= 0:
+                continue
+            dx, dy, dz = xyz[p, 0] - xyz[q, 0], xyz[p, 1] - xyz[q, 1], xyz[p, 2] - xyz[q, 2]
+            d2 = dx * dx + dy * dy + dz * dz
+            if d2 > gap2:
+                break
+            bend = (
+                (normals[p, 0] - normals[q, 0]) * dx
+                + (normals[p, 1] - normals[q, 1]) * dy
+                + (normals[p, 2] - normals[q, 2]) * dz
+            )
+            if bend < -concave_tolerance * np.sqrt(d2):
+                continue
+            a, b = _root(parent, p), _root(parent, q)
+            if a != b:
+                parent[max(a, b)] = min(a, b)
+    out = np.full(n, -1, dtype=np.int32)
+    for p in range(n):
+        if labels[p] < 0:
+            out[p] = _root(parent, p)
+    return out
 
 
 @nb.njit(**_JIT)

@@ -249,7 +249,7 @@ def _merge_convex(
 ) -> np.ndarray:
     """labels (>= 0, or -1: none) with adjacent mergeable regions joined where at most concave_share
     of the >= min_edges kNN edges between them are concave (connected components); with
-    smaller_at_most, only pairs whose smaller region has at most that many points."""
+    smaller_at_most, only regions of at most that many points join, each its best neighbour."""
     n_labels = int(labels.max()) + 2  # the last stands for -1
     labels = np.where(labels < 0, n_labels - 1, labels).astype(np.int32)
     mergeable = np.append(mergeable, False)
@@ -257,13 +257,22 @@ def _merge_convex(
     pairs, inverse, n_edges = np.unique(keys, return_inverse=True, return_counts=True)
     n_concave = np.bincount(inverse, weights=convexity < -concave_tolerance, minlength=len(pairs))
     merge = (n_edges >= min_edges) & (n_concave <= concave_share * n_edges)
+    first, second = pairs[merge] // n_labels, pairs[merge] % n_labels
     if smaller_at_most is not None:
+        # Each fragment joins its one best neighbour (most shared edges), so that a chain of
+        # fragments cannot join two large segments: every component keeps at most one.
         sizes = np.bincount(labels, minlength=n_labels)
-        merge &= np.minimum(sizes[pairs // n_labels], sizes[pairs % n_labels]) <= smaller_at_most
-    graph = coo_matrix(
-        (np.ones(int(merge.sum())), (pairs[merge] // n_labels, pairs[merge] % n_labels)),
-        shape=(n_labels, n_labels),
-    )
+        source = np.concatenate([first, second])
+        target = np.concatenate([second, first])
+        weight = np.tile(n_edges[merge], 2)
+        small = sizes[source] <= smaller_at_most
+        source, target, weight = source[small], target[small], weight[small]
+        best = np.lexsort((-weight, source))  # per source, the heaviest first
+        source, target = source[best], target[best]
+        head = np.ones(len(source), dtype=bool)
+        head[1:] = source[1:] != source[:-1]
+        first, second = source[head], target[head]
+    graph = coo_matrix((np.ones(len(first)), (first, second)), shape=(n_labels, n_labels))
     _, component = connected_components(graph, directed=False)
     out = component[labels].astype(np.int32)
     out[labels == n_labels - 1] = -1
@@ -272,31 +281,37 @@ def _merge_convex(
 
 def _leftover_segments(
     nbr: np.ndarray,
+    m: int,
     labels: np.ndarray,
     xyz: np.ndarray,
+    normals: np.ndarray,
     gap: float,
+    concave_tolerance: float,
     min_size: int,
-    normals: np.ndarray | None = None,
-    concave_tolerance: float = 0.0,
+    max_size: float = np.inf,
 ) -> np.ndarray:
-    """labels with each connected set of >= min_size unlabelled points as a new segment: connected
-    by kNN edges within gap (with normals: only edges that are not concave)."""
-    left = labels < 0
-    rows = np.repeat(np.flatnonzero(left), nbr.shape[1])
-    cols = nbr[left].ravel()
-    offset = xyz[rows] - xyz[cols]
-    length = np.linalg.norm(offset, axis=1)
-    keep = left[cols] & (length <= gap)
-    if normals is not None:
-        bend = np.einsum("ij,ij->i", normals[rows] - normals[cols], offset)
-        keep &= bend >= -concave_tolerance * length
-    graph = coo_matrix((np.ones(int(keep.sum())), (rows[keep], cols[keep])), shape=(len(labels),) * 2)
-    _, part = connected_components(graph, directed=False)
-    sizes = np.bincount(part[left], minlength=part.max() + 1)
+    """labels with each connected part of min_size to max_size unlabelled points (kNN edges within
+    gap that are not concave beyond concave_tolerance) as a new segment."""
+    part = _seg_convex.unlabelled_parts(nbr, m, labels, xyz, normals, gap, concave_tolerance)
+    left = part >= 0
+    sizes = np.bincount(part[left], minlength=len(labels))[part.clip(min=0)]
+    grown = left & (sizes >= min_size) & (sizes <= max_size)
     out = labels.copy()
-    grown = left & (sizes[part] >= min_size)
     out[grown] = labels.max() + 1 + part[grown]
     return out
+
+
+def _on_structure(
+    xyz: np.ndarray, normals: np.ndarray, labels: np.ndarray, planes: np.ndarray, thickness: float
+) -> np.ndarray:
+    """Points of other segments within thickness of a floor/wall plane, their normal within 45
+    degrees of its."""
+    out = np.zeros(len(labels), dtype=bool)
+    structure = np.flatnonzero(~np.isnan(planes[:, 0]))
+    for s in structure:
+        normal, offset = planes[s, :3], planes[s, 3]
+        out |= (np.abs(xyz @ normal + offset) <= thickness) & (np.abs(normals @ normal) >= np.cos(np.pi / 4))
+    return out & (labels >= 0) & ~np.isin(labels, structure)
 
 
 def segment_convex(
@@ -311,9 +326,10 @@ def segment_convex(
     concave_share: float = 0.3,
     min_edges: int = 3,
     structure_extent: float = 0.25,
-    structure_thickness: float = 0.03,
+    structure_thickness: float = 0.05,
     absorb_rounds: int = 2,
     fragment_points: int = 100,
+    object_extent: float = 1.0,
     min_size: int = 50,
     threads: int | None = None,
 ) -> Segmentation:
@@ -330,7 +346,8 @@ def segment_convex(
        on the floor or a table, a wall's corner) separate; convex ones (a box's edges) do not.
     4. Floor and walls (merged segments that are planar: standard deviation < structure_thickness
        across, >= structure_extent metres along both in-plane axes) take the unassigned points
-       within structure_thickness of their plane. The other segments grow by absorb_rounds rounds
+       within structure_thickness of their plane, and those of other segments there that face like
+       them (floor a patch ran onto round a soft edge). The other segments grow by absorb_rounds rounds
        into the unassigned points next to them (a point takes the most common label among its 12
        nearest neighbours within 3x the median spacing, over edges that are not concave).
     5. What is left (curved objects too small for a patch: a ball, a bowl) is split into parts
@@ -376,14 +393,23 @@ def segment_convex(
         # ball, a bowl at 2 cm voxels), which have no large patch, keep their points, connected
         # without a concave edge, as segments of their own before anything absorbs them.
         tol, thick = concave_tolerance, structure_thickness
+        # Floor a patch ran onto round a soft edge (a cushion's) goes back to the floor: points on a
+        # floor/wall plane, facing like it, are offered to it; those it does not reach stay.
+        offered = _on_structure(xyz, normals, raw, planes, thick)
+        kept = raw[offered]
+        raw[offered] = -1
         _seg_convex.absorb(nbr, m, raw, xyz, normals, gap, tol, planes, thick, True, 50)
+        unreached = offered & (raw < 0)
+        raw[unreached] = kept[raw[offered] < 0]
         _seg_convex.absorb(nbr, m, raw, xyz, normals, gap, tol, planes, thick, False, absorb_rounds)
-        raw = _leftover_segments(nbr[:, :m], raw, xyz, gap, min_size, normals, concave_tolerance)
-        planes = np.concatenate([planes, np.full((int(raw.max()) + 1 - len(planes), 4), np.nan)])
+        # An object-sized part only: noisy stretches of real scans connect into parts of rooms.
+        object_points = (object_extent / spacing) ** 2
+        raw = _leftover_segments(nbr, m, raw, xyz, normals, gap, concave_tolerance, min_size, object_points)
+        planes = np.concatenate([planes, np.full((max(int(raw.max()) + 1 - len(planes), 0), 4), np.nan)])
         if _seg_convex.absorb(nbr, m, raw, xyz, normals, gap, np.inf, planes, thick, False, 50):
             # What no segment could take (legs seen only against the floor): its connected parts of
             # >= min_size are segments of their own, the crumbs go to any neighbour.
-            raw = _leftover_segments(nbr[:, :m], raw, xyz, gap, min_size)
+            raw = _leftover_segments(nbr, m, raw, xyz, normals, gap, np.inf, min_size)
             free = np.full((int(raw.max()) + 1, 4), np.nan)
             _seg_convex.absorb(nbr, m, raw, xyz, normals, gap, np.inf, free, 0.0, False, 50)
         # Segments now cover what small patches could not vote for: merge across convex edges again.
