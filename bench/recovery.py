@@ -1,6 +1,6 @@
 """Object recovery: the "paper" segmenter (PCL's region growing) against "convex", side by side.
 
-    python bench/recovery.py [--seeds 0 1 2] [--redkitchen] [--png-dir DIR] [--threads 1]
+    python bench/recovery.py [--seeds 0 1 2 3] [--redkitchen] [--png-dir DIR] [--skip-synthetic]
 
 Synthetic: the cluttered room of tests/synthetic/clutter.py per seed, clean and seen through the
 Kinect-like sensor model (tests/synthetic/sensor.py), fused by the pipeline's fusion at the default
@@ -133,7 +133,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3])
     parser.add_argument("--redkitchen", action="store_true", help="also the real frames")
     parser.add_argument("--png-dir", type=Path, default=None, help="write the redkitchen pictures here")
     parser.add_argument("--skip-synthetic", action="store_true")

@@ -28,11 +28,8 @@ def test_backproject_puts_a_flat_depth_on_the_plane() -> None:
     depth = np.full((H, W), 2.0)
     depth[0, 0] = 0  # invalid
     depth[1, 1] = 9.0  # beyond truncation
-    world, rgb, towards_camera = backproject(_frame(0, depth, tx=1.0), depth_trunc=4.0)
+    world, rgb = backproject(_frame(0, depth, tx=1.0), depth_trunc=4.0)
     assert len(world) == H * W - 2
-    camera = np.array([1.0, 0.0, 0.0])  # _frame's camera centre (identity rotation, tx = 1)
-    expected = (camera - world) / np.linalg.norm(camera - world, axis=1, keepdims=True)
-    np.testing.assert_allclose(towards_camera, expected, atol=1e-9)
     np.testing.assert_allclose(world[:, 2], 2.0)
     # pixel (u=32, v=24) is the principal point: straight ahead of the camera at x = 1 (its position)
     assert np.isclose(world[:, 0], 1.0).any() and np.isclose(world[:, 1], 0.0).any()
@@ -45,9 +42,10 @@ def test_fusion_averages_per_voxel_and_records_provenance() -> None:
     cloud = fuse_frames(iter(frames), voxel_size=0.05, depth_trunc=4.0, n_frames=3)
     assert cloud.frame_ids == [0, 1, 2]
     np.testing.assert_allclose(cloud.points[:, 2], 2.0, atol=1e-5)
-    # Seen from cameras at z = 0 only: every mean direction to the cameras is unit and points down.
-    np.testing.assert_allclose(np.linalg.norm(cloud.view_dirs, axis=1), 1.0, atol=1e-5)
-    assert (cloud.view_dirs[:, 2] < -0.5).all()
+    # Seen from cameras at z = 0 only: every direction towards the cameras is unit and points down.
+    view_dirs = cloud.view_dirs
+    np.testing.assert_allclose(np.linalg.norm(view_dirs, axis=1), 1.0, atol=1e-5)
+    assert (view_dirs[:, 2] < -0.5).all()
     # Voxel means: at most one point per 5 cm cell.
     cells = np.floor(cloud.points[:, :2] / 0.05).astype(int)
     assert len(np.unique(cells, axis=0)) == len(cells)

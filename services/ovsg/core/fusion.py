@@ -38,7 +38,9 @@ class FusedCloud:
     block_of_point: np.ndarray  # (N,) int32 index into the block table
     block_frames_indptr: np.ndarray  # (B+1,) int64: CSR block -> frame positions
     block_frames: np.ndarray  # (M,) int32 frame positions
-    view_dirs: np.ndarray  # (N, 3) float32, unit: mean direction from the point to the cameras that saw it
+    # (N, 3) float32, unit: from the point towards the mean position of the cameras that saw it (the
+    # side its surface was seen from, which orients normals for segmentation)
+    view_dirs: np.ndarray
 
     def frames_seeing(self, point_mask_or_index: np.ndarray) -> np.ndarray:
         """Sorted frame positions whose observations touched the blocks of these points."""
@@ -50,9 +52,8 @@ class FusedCloud:
         return np.unique(np.concatenate(parts))
 
 
-def backproject(frame: Frame, depth_trunc: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Valid depth pixels -> world points (float64), their colours (uint8) and unit directions towards
-    the camera (the side their surface was seen from, which orients normals for segmentation)."""
+def backproject(frame: Frame, depth_trunc: float) -> tuple[np.ndarray, np.ndarray]:
+    """Valid depth pixels -> world points (float64) and their colours (uint8)."""
     depth = frame.depth
     v, u = np.nonzero((depth > 0) & (depth <= depth_trunc) & np.isfinite(depth))
     z = depth[v, u].astype(np.float64)
@@ -62,13 +63,12 @@ def backproject(frame: Frame, depth_trunc: float) -> tuple[np.ndarray, np.ndarra
     cam = np.stack([x, y, z], axis=1)
     R, t = frame.world_T_camera[:3, :3], frame.world_T_camera[:3, 3]
     world = cam @ R.T + t
-    towards_camera = -(cam / np.linalg.norm(cam, axis=1, keepdims=True)) @ R.T
     # Colour may have another resolution (ScanNet): sample it through the colour intrinsics.
     Kc = frame.K_color
     hc, wc = frame.color.shape[:2]
     uc = np.clip(np.rint(x / z * Kc[0, 0] + Kc[0, 2]).astype(np.int64), 0, wc - 1)
     vc = np.clip(np.rint(y / z * Kc[1, 1] + Kc[1, 2]).astype(np.int64), 0, hc - 1)
-    return world, frame.color[vc, uc], towards_camera
+    return world, frame.color[vc, uc]
 
 
 def _reduce_by_key(keys: np.ndarray, sums: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -90,16 +90,18 @@ class VoxelAccumulator:
         self.voxel_size = voxel_size
         self.block_size = block_size
         self.keys = np.zeros(0, dtype=np.int64)
-        self.sums = np.zeros((0, 9), dtype=np.float64)  # x y z r g b, direction to the camera
+        self.sums = np.zeros((0, 9), dtype=np.float64)  # x y z r g b, camera x y z
         self.counts = np.zeros(0, dtype=np.int64)
         self._pending: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self._pending_rows = 0
         self._block_pairs: list[np.ndarray] = []  # unique (block key, frame position) pairs
 
-    def add(self, position: int, world: np.ndarray, rgb: np.ndarray, towards_camera: np.ndarray) -> None:
+    def add(self, position: int, world: np.ndarray, rgb: np.ndarray, camera_position: np.ndarray) -> None:
         ijk = np.floor(world / self.voxel_size)
-        values = np.concatenate([world, rgb.astype(np.float64), towards_camera], axis=1)
+        values = np.concatenate([world, rgb.astype(np.float64)], axis=1)
         keys, sums, counts = _reduce_by_key(_pack(ijk), values, np.ones(len(world), dtype=np.int64))
+        # The camera position once per voxel of the frame (weighted by its pixels), not per pixel.
+        sums = np.concatenate([sums, counts[:, None] * camera_position], axis=1)
         # Blocks this frame touched, from its voxel centres (cheaper than from every pixel).
         centres = sums[:, :3] / counts[:, None]
         bkeys = np.unique(_pack(np.floor(centres / self.block_size)))
@@ -127,7 +129,8 @@ class VoxelAccumulator:
         mean = self.sums / n
         points = mean[:, :3].astype(np.float32)
         colors = np.clip(np.rint(mean[:, 3:6]), 0, 255).astype(np.uint8)
-        view_dirs = mean[:, 6:] / np.maximum(np.linalg.norm(mean[:, 6:], axis=1, keepdims=True), 1e-12)
+        towards = mean[:, 6:] - mean[:, :3]
+        view_dirs = towards / np.maximum(np.linalg.norm(towards, axis=1, keepdims=True), 1e-12)
 
         pairs = (
             np.unique(np.concatenate(self._block_pairs), axis=0)
@@ -167,8 +170,8 @@ def fuse_frames(
     acc = VoxelAccumulator(voxel_size, max(provenance_block, voxel_size))
     frame_ids: list[int] = []
     for position, frame in enumerate(frames):
-        world, rgb, towards_camera = backproject(frame, depth_trunc)
-        acc.add(position, world, rgb, towards_camera)
+        world, rgb = backproject(frame, depth_trunc)
+        acc.add(position, world, rgb, frame.world_T_camera[:3, 3])
         frame_ids.append(frame.index)
         if progress and n_frames:
             progress((position + 1) / n_frames)
