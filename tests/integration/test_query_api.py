@@ -248,6 +248,7 @@ def test_oversized_upload_is_refused_and_leaves_nothing(serve, size_mb: float) -
         ('{"stride": 0}', ["params.stride", "greater than or equal to 1"]),
         ('{"voxel_size": "big"}', ["params.voxel_size"]),
         ('{"strid": 2}', ["params.strid", "Extra inputs"]),
+        ('{"segmenter": "lccp"}', ["params.segmenter", "'paper' or 'convex'"]),
         ('{"stride": ', ["not valid JSON"]),
         ("[1, 2]", ["JSON object"]),
     ],
