@@ -28,25 +28,6 @@ def orient(normals, view_dirs):
             normals[p, 0], normals[p, 1], normals[p, 2] = -normals[p, 0], -normals[p, 1], -normals[p, 2]
 
 
-@nb.njit(parallel=True, **_JIT)
-def smooth_neighbours(nbr, m, normals, cos_threshold, out):
-    """out[p, :count[p]]: those of the first m neighbours of p whose oriented normal is within the
-    angle of p's (signed, unlike the paper's |n_p . n_q|: the two faces of a thin board differ)."""
-    n = nbr.shape[0]
-    count = np.empty(n, dtype=np.int32)
-    for p in nb.prange(n):
-        c = 0
-        for j in range(m):
-            q = nbr[p, j]
-            dot = (
-                normals[p, 0] * normals[q, 0] + normals[p, 1] * normals[q, 1] + normals[p, 2] * normals[q, 2]
-            )
-            out[p, c] = q
-            c += 1 if dot >= cos_threshold else 0
-        count[p] = c
-    return count
-
-
 @nb.njit(**_JIT)
 def boundary_edges(nbr, m, labels, n_labels, mergeable, xyz, normals):
     """Every kNN edge p -> q (q among p's first m) between two mergeable patches: (pair key,
@@ -212,11 +193,13 @@ def unlabelled_parts(nbr, m, labels, xyz, normals, max_gap, concave_tolerance):
 
 
 @nb.njit(**_JIT)
-def grow_patches(smooth, n_smooth, normals, curvature, seed_order, curvature_threshold, cos_seed):
-    """Region growing as _seg_growing.grow_regions, but a point joins only while its normal also
-    stays within an angle of the seed's: a patch can follow a gently curved surface, not turn round
-    the fillet that k-NN normals make of a crease. Returns labels (creation order) and sizes."""
-    n = smooth.shape[0]
+def grow_patches(nbr, normals, curvature, seed_order, cos_step, curvature_threshold, cos_seed):
+    """Region growing as _seg_growing.grow_regions, on oriented normals: q joins p's patch when
+    n_p . n_q >= cos_step (signed, unlike the paper's |n_p . n_q|: the two faces of a thin board
+    differ) and n_seed . n_q >= cos_seed, so that a patch can follow a gently curved surface but not
+    turn round the fillet that k-NN normals make of a crease; q expands further only when its
+    curvature is <= curvature_threshold. Returns labels (creation order) and sizes."""
+    n, k = nbr.shape
     labels = np.full(n, -1, dtype=np.int32)
     sizes = np.empty(n, dtype=np.int64)
     queue = np.empty(n, dtype=np.int32)
@@ -233,11 +216,13 @@ def grow_patches(smooth, n_smooth, normals, curvature, seed_order, curvature_thr
         while head < tail:
             p = queue[head]
             head += 1
-            for j in range(n_smooth[p]):
-                q = smooth[p, j]
+            px, py, pz = normals[p, 0], normals[p, 1], normals[p, 2]
+            for j in range(k):
+                q = nbr[p, j]
                 if labels[q] != -1:
                     continue
-                if sx * normals[q, 0] + sy * normals[q, 1] + sz * normals[q, 2] < cos_seed:
+                qx, qy, qz = normals[q, 0], normals[q, 1], normals[q, 2]
+                if px * qx + py * qy + pz * qz < cos_step or sx * qx + sy * qy + sz * qz < cos_seed:
                     continue
                 labels[q] = n_patches
                 size += 1

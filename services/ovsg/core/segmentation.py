@@ -347,13 +347,16 @@ def segment_convex(
     4. Floor and walls (merged segments that are planar: standard deviation < structure_thickness
        across, >= structure_extent metres along both in-plane axes) take the unassigned points
        within structure_thickness of their plane, and those of other segments there that face like
-       them (floor a patch ran onto round a soft edge). The other segments grow by absorb_rounds rounds
-       into the unassigned points next to them (a point takes the most common label among its 12
-       nearest neighbours within 3x the median spacing, over edges that are not concave).
+       them (floor a patch ran onto round a soft edge), in 4 x absorb_rounds rounds. The other
+       segments grow by absorb_rounds rounds into the unassigned points next to them (a point
+       takes the most common label among its 12 nearest neighbours within 3x the median spacing,
+       over edges that are not concave).
     5. What is left (curved objects too small for a patch: a ball, a bowl) is split into parts
-       connected by edges that are not concave; parts of >= min_size become segments, and segments
-       under min_size are absorbed as in 4 (floor and walls only on their plane), then anywhere.
-    6. Segments of <= fragment_points are merged into neighbours as in 3 (not floor or walls).
+       connected by edges that are not concave; parts of min_size up to object_extent^2 /
+       spacing^2 points become segments; the rest is absorbed as in 4 (floor and walls only on
+       their plane), and what is still left forms parts of its own or joins any neighbour.
+    6. Segments of <= fragment_points join their one best neighbour where the vote of 3 allows
+       (not floor or walls).
     Adjacency is always the 12 nearest neighbours. Labels: 0 = largest segment; -1 only for points
     with no segment within reach.
     """
@@ -369,18 +372,15 @@ def segment_convex(
         else:
             dirs = np.ascontiguousarray(np.asarray(view_dirs, dtype=np.float32)[order])
         _seg_convex.orient(normals, dirs)
-        smooth = np.empty_like(nbr)
-        count = _seg_convex.smooth_neighbours(nbr, k, normals, np.float32(np.cos(patch_angle_rad)), smooth)
         patches, patch_sizes = _seg_convex.grow_patches(
-            smooth,
-            count,
+            nbr,
             normals,
             curvature,
             _seed_order(curvature, order),
+            np.float32(np.cos(patch_angle_rad)),
             np.float32(patch_curvature),
             np.float32(np.cos(seed_angle_rad)),
         )
-        del smooth
         m = min(k, 12)  # the nearest neighbours that count as adjacent
         big = patch_sizes >= patch_points
         vote = (concave_tolerance, concave_share, min_edges)
@@ -398,7 +398,7 @@ def segment_convex(
         offered = _on_structure(xyz, normals, raw, planes, thick)
         kept = raw[offered]
         raw[offered] = -1
-        _seg_convex.absorb(nbr, m, raw, xyz, normals, gap, tol, planes, thick, True, 50)
+        _seg_convex.absorb(nbr, m, raw, xyz, normals, gap, tol, planes, thick, True, absorb_rounds * 4)
         unreached = offered & (raw < 0)
         raw[unreached] = kept[raw[offered] < 0]
         _seg_convex.absorb(nbr, m, raw, xyz, normals, gap, tol, planes, thick, False, absorb_rounds)
