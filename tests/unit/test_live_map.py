@@ -9,6 +9,9 @@ from ovsg.core.fusion import VoxelAccumulator
 from ovsg.ingestion.live import _MapState, stable_ids
 
 
+CAMERA = np.array([0.5, -0.25, 1.5])  # where the frames were seen from (fusion keeps it per voxel)
+
+
 def _frames(n: int, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
     rng = np.random.default_rng(seed)
     return [(rng.uniform(-1, 1, (5000, 3)), rng.integers(0, 255, (5000, 3))) for _ in range(n)]
@@ -18,12 +21,12 @@ def test_snapshots_leave_the_grid_as_an_upload_builds_it() -> None:
     frames = _frames(6)
     upload, live = VoxelAccumulator(0.05, 0.1), VoxelAccumulator(0.05, 0.1)
     for p, (world, rgb) in enumerate(frames):
-        upload.add(p, world, rgb)
-        live.add(p, world, rgb)
+        upload.add(p, world, rgb, CAMERA)
+        live.add(p, world, rgb, CAMERA)
         cloud, keys = live.snapshot(list(range(p + 1)))
         reference = VoxelAccumulator(0.05, 0.1)
         for q, (w, c) in enumerate(frames[: p + 1]):
-            reference.add(q, w, c)
+            reference.add(q, w, c, CAMERA)
         expected = reference.finish(list(range(p + 1)))
         assert np.array_equal(cloud.points, expected.points) and np.array_equal(keys, reference.keys)
         assert np.array_equal(cloud.block_frames, expected.block_frames)
@@ -56,14 +59,15 @@ def test_the_frame_kernel_sums_as_the_numpy_reduction_does() -> None:
 
     rng = np.random.default_rng(5)
     world, rgb = rng.uniform(-1, 1, (50000, 3)), rng.integers(0, 255, (50000, 3)).astype(np.uint8)
-    got = VoxelAccumulator(0.05, 0.1).reduce(world, rgb)
+    got = VoxelAccumulator(0.05, 0.1).reduce(world, rgb, CAMERA)
     keys, sums, counts = _reduce_by_key(
         _pack(np.floor(world / 0.05)),
         np.concatenate([world, rgb.astype(np.float64)], axis=1),
         np.ones(50000, np.int64),
     )
     assert np.array_equal(got.keys, keys) and np.array_equal(got.counts, counts)
-    np.testing.assert_allclose(got.sums, sums, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(got.sums[:, :6], sums, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(got.sums[:, 6:], counts[:, None] * CAMERA)  # camera per voxel
 
 
 def test_the_backprojection_kernel_is_the_numpy_formula() -> None:

@@ -42,6 +42,10 @@ def test_fusion_averages_per_voxel_and_records_provenance() -> None:
     cloud = fuse_frames(iter(frames), voxel_size=0.05, depth_trunc=4.0, n_frames=3)
     assert cloud.frame_ids == [0, 1, 2]
     np.testing.assert_allclose(cloud.points[:, 2], 2.0, atol=1e-5)
+    # Seen from cameras at z = 0 only: every direction towards the cameras is unit and points down.
+    view_dirs = cloud.view_dirs
+    np.testing.assert_allclose(np.linalg.norm(view_dirs, axis=1), 1.0, atol=1e-5)
+    assert (view_dirs[:, 2] < -0.5).all()
     # Voxel means: at most one point per 5 cm cell.
     cells = np.floor(cloud.points[:, :2] / 0.05).astype(int)
     assert len(np.unique(cells, axis=0)) == len(cells)

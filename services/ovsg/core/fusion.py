@@ -39,6 +39,9 @@ class FusedCloud:
     block_of_point: np.ndarray  # (N,) int32 index into the block table
     block_frames_indptr: np.ndarray  # (B+1,) int64: CSR block -> frame positions
     block_frames: np.ndarray  # (M,) int32 frame positions
+    # (N, 3) float32, unit: from the point towards the mean position of the cameras that saw it (the
+    # side its surface was seen from, which orients normals for segmentation)
+    view_dirs: np.ndarray
 
     def frames_seeing(self, point_mask_or_index: np.ndarray) -> np.ndarray:
         """Sorted frame positions whose observations touched the blocks of these points."""
@@ -92,7 +95,7 @@ class VoxelAccumulator:
         self.voxel_size = voxel_size
         self.block_size = block_size
         self.keys = np.zeros(0, dtype=np.int64)
-        self.sums = np.zeros((0, 6), dtype=np.float64)  # x y z r g b
+        self.sums = np.zeros((0, 9), dtype=np.float64)  # x y z r g b, camera x y z
         self.counts = np.zeros(0, dtype=np.int64)
         self._pending: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self._pending_rows = 0
@@ -101,16 +104,18 @@ class VoxelAccumulator:
         # the frames since (still summing each voxel's frames in order, as one reduction does).
         self._snap: tuple[np.ndarray, np.ndarray, np.ndarray, int] | None = None
 
-    def add(self, position: int, world: np.ndarray, rgb: np.ndarray) -> None:
-        self.add_reduced(position, self.reduce(world, rgb))
+    def add(self, position: int, world: np.ndarray, rgb: np.ndarray, camera_position: np.ndarray) -> None:
+        self.add_reduced(position, self.reduce(world, rgb, camera_position))
 
-    def reduce(self, world: np.ndarray, rgb: np.ndarray) -> ReducedFrame:
+    def reduce(self, world: np.ndarray, rgb: np.ndarray, camera_position: np.ndarray) -> ReducedFrame:
         """The costly part of ``add``, independent of the grid (threads may run it ahead)."""
         packed = _pack(np.floor(world / self.voxel_size))
         order = np.argsort(packed, kind="stable")
         keys, sums, counts = sum_runs(
             order, packed[order], np.ascontiguousarray(world), np.ascontiguousarray(rgb)
         )
+        # The camera position once per voxel of the frame (weighted by its pixels), not per pixel.
+        sums = np.concatenate([sums, counts[:, None] * camera_position], axis=1)
         # Blocks this frame touched, from its voxel centres (cheaper than from every pixel).
         centres = sums[:, :3] / counts[:, None]
         return ReducedFrame(keys, sums, counts, np.unique(_pack(np.floor(centres / self.block_size))))
@@ -161,7 +166,9 @@ class VoxelAccumulator:
         n = np.maximum(counts, 1)[:, None]
         mean = sums / n
         points = mean[:, :3].astype(np.float32)
-        colors = np.clip(np.rint(mean[:, 3:]), 0, 255).astype(np.uint8)
+        colors = np.clip(np.rint(mean[:, 3:6]), 0, 255).astype(np.uint8)
+        towards = mean[:, 6:] - mean[:, :3]
+        view_dirs = towards / np.maximum(np.linalg.norm(towards, axis=1, keepdims=True), 1e-12)
 
         pairs = (
             np.unique(np.concatenate(self._block_pairs), axis=0)
@@ -185,6 +192,7 @@ class VoxelAccumulator:
             block_of_point=block_of_point,
             block_frames_indptr=indptr,
             block_frames=pairs[order, 1].astype(np.int32),
+            view_dirs=view_dirs.astype(np.float32),
         )
 
 
@@ -201,7 +209,7 @@ def fuse_frames(
     frame_ids: list[int] = []
     for position, frame in enumerate(frames):
         world, rgb = backproject(frame, depth_trunc)
-        acc.add(position, world, rgb)
+        acc.add(position, world, rgb, frame.world_T_camera[:3, 3])
         frame_ids.append(frame.index)
         if progress and n_frames:
             progress((position + 1) / n_frames)

@@ -1,4 +1,8 @@
-"""Normals, curvature and region growing with the semantics of PCL's RegionGrowing (smooth mode).
+"""Segmentation of the fused cloud: "paper" (segment_points, PCL's region growing exactly) and
+"convex" (segment_convex, the default: whole objects on noisy real scans; docs/segmentation.md).
+
+segment_points: normals, curvature and region growing with the semantics of PCL's RegionGrowing
+(smooth mode).
 
 Normals and curvature come from the covariance of each point's k nearest neighbours (the point
 included), curvature = l0 / (l0 + l1 + l2) as in PCL's NormalEstimation. Region growing visits
@@ -18,9 +22,11 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from ..common.errors import InvalidInput
-from . import _seg_growing, _seg_knn
+from . import _seg_convex, _seg_growing, _seg_knn
 
 # Mean points per occupied grid cell that the cell size is tuned to (search speed only; the k-NN is
 # exact for any cell size). Measured on the 1 cm redkitchen cloud, see docs/segmentation.md.
@@ -148,9 +154,26 @@ def warm_up() -> None:
     """
     grid = np.stack(np.meshgrid(np.arange(8), np.arange(8), np.arange(2)), -1).reshape(-1, 3)
     segment_points(grid.astype(np.float32), knn=10, min_size=1)
+    segment_convex(grid.astype(np.float32), knn=10, min_size=1)
     from .fusion import VoxelAccumulator  # fusion's per-frame kernel too (images warm up here)
 
-    VoxelAccumulator(0.5, 1.0).reduce(grid.astype(np.float64), np.zeros((len(grid), 3), np.uint8))
+    VoxelAccumulator(0.5, 1.0).reduce(
+        grid.astype(np.float64), np.zeros((len(grid), 3), np.uint8), np.zeros(3)
+    )
+
+
+def _checked(points: np.ndarray, knn: int) -> np.ndarray:
+    """The cloud as contiguous float32, or InvalidInput saying what is wrong with it."""
+    points = np.asarray(points)
+    if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:
+        raise InvalidInput(f"points must have shape (N, 3) with N > 0, got {points.shape}")
+    if not np.isfinite(points).all():
+        raise InvalidInput("points contain NaN or infinite coordinates")
+    if knn < 3:
+        raise InvalidInput(f"knn must be at least 3 (a plane needs 3 points), got {knn}")
+    if len(points) >= 2**31:
+        raise InvalidInput("at most 2^31 - 1 points are supported (int32 indices)")
+    return np.ascontiguousarray(points, dtype=np.float32)
 
 
 def segment_points(
@@ -163,16 +186,7 @@ def segment_points(
     threads: int | None = None,
 ) -> Segmentation:
     """Segment an (N, 3) cloud by region growing over its k nearest neighbours (see module doc)."""
-    points = np.asarray(points)
-    if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:
-        raise InvalidInput(f"points must have shape (N, 3) with N > 0, got {points.shape}")
-    if not np.isfinite(points).all():
-        raise InvalidInput("points contain NaN or infinite coordinates")
-    if knn < 3:
-        raise InvalidInput(f"knn must be at least 3 (a plane needs 3 points), got {knn}")
-    if len(points) >= 2**31:
-        raise InvalidInput("at most 2^31 - 1 points are supported (int32 indices)")
-    points = np.ascontiguousarray(points, dtype=np.float32)
+    points = _checked(points, knn)
     k = min(knn, len(points))
     with _numba_threads(threads):
         start = time.perf_counter()
@@ -185,6 +199,237 @@ def segment_points(
             nbr, n_smooth, curvature, _seed_order(curvature, order), np.float32(curvature_threshold)
         )
         labels_grid, n_segments = _relabel(raw, sizes, min_size, max_size)
+        labels = np.empty(len(points), dtype=np.int32)
+        labels[order] = labels_grid
+        normals_out = np.empty_like(normals)
+        normals_out[order] = normals
+        curvature_out = np.empty_like(curvature)
+        curvature_out[order] = curvature
+        end = time.perf_counter()
+    return Segmentation(
+        labels=labels,
+        normals=normals_out,
+        curvature=curvature_out,
+        n_segments=n_segments,
+        n_unassigned=int(np.count_nonzero(labels < 0)),
+        seconds_normals=mid - start,
+        seconds_growing=end - mid,
+    )
+
+
+def _structure_planes(xyz: np.ndarray, labels: np.ndarray, extent: float, thickness: float) -> np.ndarray:
+    """(S, 4) plane (unit normal, offset) of each large planar segment (floor, walls); NaN elsewhere."""
+    keep = labels >= 0
+    n_segments = int(labels.max()) + 1 if keep.any() else 0
+    planes = np.full((max(n_segments, 1), 4), np.nan, dtype=np.float64)
+    if n_segments == 0:
+        return planes
+    lab, pts = labels[keep], xyz[keep].astype(np.float64)
+    count = np.bincount(lab, minlength=n_segments).clip(min=1).astype(np.float64)  # ids may be unused
+    mean = np.stack([np.bincount(lab, pts[:, a], n_segments) for a in range(3)], 1) / count[:, None]
+    centred = pts - mean[lab]
+    cov = np.empty((n_segments, 3, 3))
+    for a in range(3):
+        for b in range(a, 3):
+            cov[:, a, b] = cov[:, b, a] = np.bincount(lab, centred[:, a] * centred[:, b], n_segments) / count
+    values, vectors = np.linalg.eigh(cov)  # ascending
+    flat = (np.sqrt(values[:, 1].clip(min=0)) >= extent) & (np.sqrt(values[:, 0].clip(min=0)) < thickness)
+    normal = vectors[:, :, 0]
+    planes[flat, :3] = normal[flat]
+    planes[flat, 3] = -np.einsum("ij,ij->i", normal[flat], mean[flat])
+    return planes
+
+
+def _merge_convex(
+    nbr: np.ndarray,
+    m: int,
+    labels: np.ndarray,
+    mergeable: np.ndarray,
+    xyz: np.ndarray,
+    normals: np.ndarray,
+    concave_tolerance: float,
+    concave_share: float,
+    min_edges: int,
+    smaller_at_most: int | None = None,
+) -> np.ndarray:
+    """labels (>= 0, or -1: none) with adjacent mergeable regions joined where at most concave_share
+    of the >= min_edges kNN edges between them are concave (connected components); with
+    smaller_at_most, only regions of at most that many points join, each its best neighbour."""
+    n_labels = int(labels.max()) + 2  # the last stands for -1
+    labels = np.where(labels < 0, n_labels - 1, labels).astype(np.int32)
+    mergeable = np.append(mergeable, False)
+    keys, convexity = _seg_convex.boundary_edges(nbr, m, labels, n_labels, mergeable, xyz, normals)
+    pairs, inverse, n_edges = np.unique(keys, return_inverse=True, return_counts=True)
+    n_concave = np.bincount(inverse, weights=convexity < -concave_tolerance, minlength=len(pairs))
+    merge = (n_edges >= min_edges) & (n_concave <= concave_share * n_edges)
+    first, second = pairs[merge] // n_labels, pairs[merge] % n_labels
+    if smaller_at_most is not None:
+        # Each fragment joins its one best neighbour (most shared edges), so that a chain of
+        # fragments cannot join two large segments: every component keeps at most one.
+        sizes = np.bincount(labels, minlength=n_labels)
+        source = np.concatenate([first, second])
+        target = np.concatenate([second, first])
+        weight = np.tile(n_edges[merge], 2)
+        small = sizes[source] <= smaller_at_most
+        source, target, weight = source[small], target[small], weight[small]
+        best = np.lexsort((-weight, source))  # per source, the heaviest first
+        source, target = source[best], target[best]
+        head = np.ones(len(source), dtype=bool)
+        head[1:] = source[1:] != source[:-1]
+        first, second = source[head], target[head]
+    graph = coo_matrix((np.ones(len(first)), (first, second)), shape=(n_labels, n_labels))
+    _, component = connected_components(graph, directed=False)
+    out = component[labels].astype(np.int32)
+    out[labels == n_labels - 1] = -1
+    return out
+
+
+def _leftover_segments(
+    nbr: np.ndarray,
+    m: int,
+    labels: np.ndarray,
+    xyz: np.ndarray,
+    normals: np.ndarray,
+    gap: float,
+    concave_tolerance: float,
+    min_size: int,
+    max_size: float = np.inf,
+) -> np.ndarray:
+    """labels with each connected part of min_size to max_size unlabelled points (kNN edges within
+    gap that are not concave beyond concave_tolerance) as a new segment."""
+    part = _seg_convex.unlabelled_parts(nbr, m, labels, xyz, normals, gap, concave_tolerance)
+    left = part >= 0
+    sizes = np.bincount(part[left], minlength=len(labels))[part.clip(min=0)]
+    grown = left & (sizes >= min_size) & (sizes <= max_size)
+    out = labels.copy()
+    out[grown] = labels.max() + 1 + part[grown]
+    return out
+
+
+def _on_structure(
+    xyz: np.ndarray, normals: np.ndarray, labels: np.ndarray, planes: np.ndarray, thickness: float
+) -> np.ndarray:
+    """Points of other segments within thickness of a floor/wall plane, their normal within 45
+    degrees of its."""
+    out = np.zeros(len(labels), dtype=bool)
+    structure = np.flatnonzero(~np.isnan(planes[:, 0]))
+    for s in structure:
+        normal, offset = planes[s, :3], planes[s, 3]
+        out |= (np.abs(xyz @ normal + offset) <= thickness) & (np.abs(normals @ normal) >= np.cos(np.pi / 4))
+    return out & (labels >= 0) & ~np.isin(labels, structure)
+
+
+def segment_convex(
+    points: np.ndarray,
+    view_dirs: np.ndarray | None = None,
+    knn: int = 60,
+    patch_angle_rad: float = 0.2,
+    seed_angle_rad: float = 0.6,
+    patch_curvature: float = 0.1,
+    patch_points: int = 20,
+    concave_tolerance: float = 0.15,
+    concave_share: float = 0.3,
+    min_edges: int = 3,
+    structure_extent: float = 0.25,
+    structure_thickness: float = 0.05,
+    absorb_rounds: int = 2,
+    fragment_points: int = 100,
+    object_extent: float = 1.0,
+    min_size: int = 50,
+    threads: int | None = None,
+) -> Segmentation:
+    """Segment an (N, 3) cloud into whole objects: noise-tolerant patches merged across convex edges.
+
+    1. k-NN normals and curvature (as segment_points), oriented towards ``view_dirs`` (per point, the
+       direction it was seen from; None: towards the cloud's centroid).
+    2. Patches: region growing over edges whose oriented normals differ by <= patch_angle_rad, a
+       point staying within seed_angle_rad of its patch's seed; points above patch_curvature join
+       but do not expand (so patches stop at creases).
+    3. Adjacent patches of >= patch_points each, sharing >= min_edges kNN edges of which at most
+       concave_share are concave (LCCP's test on the edge's two points, concave below
+       -concave_tolerance), are merged (connected components). Concave creases (an object standing
+       on the floor or a table, a wall's corner) separate; convex ones (a box's edges) do not.
+    4. Floor and walls (merged segments that are planar: standard deviation < structure_thickness
+       across, >= structure_extent metres along both in-plane axes) take the unassigned points
+       within structure_thickness of their plane, and those of other segments there that face like
+       them (floor a patch ran onto round a soft edge), in 4 x absorb_rounds rounds. The other
+       segments grow by absorb_rounds rounds into the unassigned points next to them (a point
+       takes the most common label among its 12 nearest neighbours within 3x the median spacing,
+       over edges that are not concave).
+    5. What is left (curved objects too small for a patch: a ball, a bowl) is split into parts
+       connected by edges that are not concave; parts of min_size up to object_extent^2 /
+       spacing^2 points become segments; the rest is absorbed as in 4 (floor and walls only on
+       their plane), and what is still left forms parts of its own or joins any neighbour.
+    6. Segments of <= fragment_points join their one best neighbour where the vote of 3 allows
+       (not floor or walls).
+    Adjacency is always the 12 nearest neighbours. Labels: 0 = largest segment; -1 only for points
+    with no segment within reach.
+    """
+    points = _checked(points, knn)
+    k = min(knn, len(points))
+    with _numba_threads(threads):
+        start = time.perf_counter()
+        order, nbr, normals, curvature = _knn_normals(points, k)
+        mid = time.perf_counter()
+        xyz = points[order]
+        if view_dirs is None:
+            dirs = (points.mean(axis=0) - xyz).astype(np.float32)
+        else:
+            dirs = np.ascontiguousarray(np.asarray(view_dirs, dtype=np.float32)[order])
+        _seg_convex.orient(normals, dirs)
+        patches, patch_sizes = _seg_convex.grow_patches(
+            nbr,
+            normals,
+            curvature,
+            _seed_order(curvature, order),
+            np.float32(np.cos(patch_angle_rad)),
+            np.float32(patch_curvature),
+            np.float32(np.cos(seed_angle_rad)),
+        )
+        m = min(k, 12)  # the nearest neighbours that count as adjacent
+        big = patch_sizes >= patch_points
+        vote = (concave_tolerance, concave_share, min_edges)
+        raw = _merge_convex(nbr, m, patches, big, xyz, normals, *vote)
+        raw[~big[patches] | (np.bincount(raw)[raw] < min_size)] = -1
+        spacing = float(np.median(np.linalg.norm(xyz - xyz[nbr[:, 1]], axis=1)))
+        planes = _structure_planes(xyz, raw, structure_extent, structure_thickness)
+        gap = 3.0 * spacing
+        # Floor and walls take the stray points on their planes first; then small curved objects (a
+        # ball, a bowl at 2 cm voxels), which have no large patch, keep their points, connected
+        # without a concave edge, as segments of their own before anything absorbs them.
+        tol, thick = concave_tolerance, structure_thickness
+        # Floor a patch ran onto round a soft edge (a cushion's) goes back to the floor: points on a
+        # floor/wall plane, facing like it, are offered to it; those it does not reach stay.
+        offered = _on_structure(xyz, normals, raw, planes, thick)
+        kept = raw[offered]
+        raw[offered] = -1
+        _seg_convex.absorb(nbr, m, raw, xyz, normals, gap, tol, planes, thick, True, absorb_rounds * 4)
+        unreached = offered & (raw < 0)
+        raw[unreached] = kept[raw[offered] < 0]
+        _seg_convex.absorb(nbr, m, raw, xyz, normals, gap, tol, planes, thick, False, absorb_rounds)
+        # An object-sized part only: noisy stretches of real scans connect into parts of rooms.
+        object_points = (object_extent / spacing) ** 2
+        raw = _leftover_segments(nbr, m, raw, xyz, normals, gap, concave_tolerance, min_size, object_points)
+        planes = np.concatenate([planes, np.full((max(int(raw.max()) + 1 - len(planes), 0), 4), np.nan)])
+        if _seg_convex.absorb(nbr, m, raw, xyz, normals, gap, np.inf, planes, thick, False, 50):
+            # What no segment could take (legs seen only against the floor): its connected parts of
+            # >= min_size are segments of their own, the crumbs go to any neighbour.
+            raw = _leftover_segments(nbr, m, raw, xyz, normals, gap, np.inf, min_size)
+            free = np.full((int(raw.max()) + 1, 4), np.nan)
+            _seg_convex.absorb(nbr, m, raw, xyz, normals, gap, np.inf, free, 0.0, False, 50)
+        # Segments now cover what small patches could not vote for: merge across convex edges again.
+        structure = np.zeros(int(raw.max()) + 1, dtype=bool)
+        structure[: len(planes)] = ~np.isnan(planes[: len(structure), 0])
+        raw = _merge_convex(nbr, m, raw, ~structure, xyz, normals, *vote, fragment_points)
+        # Number the segments by decreasing size (each holds >= min_size: absorbing only adds).
+        assigned = raw >= 0
+        _, dense = np.unique(raw[assigned], return_inverse=True)
+        sizes = np.bincount(dense)
+        rank = np.empty(len(sizes), dtype=np.int32)
+        rank[np.argsort(-sizes, kind="stable")] = np.arange(len(sizes), dtype=np.int32)
+        labels_grid = np.full(len(points), -1, dtype=np.int32)
+        labels_grid[assigned] = rank[dense]
+        n_segments = len(sizes)
         labels = np.empty(len(points), dtype=np.int32)
         labels[order] = labels_grid
         normals_out = np.empty_like(normals)

@@ -265,7 +265,8 @@ class LiveSession:
             return e.message
         pose = np.array(live.meta.pose, dtype=np.float64).reshape(4, 4)
         frame = Frame(-1, color, depth, pose, self.K, self.K)
-        reduced = self.acc.reduce(*backproject(frame, self.params.depth_trunc))
+        world, rgb = backproject(frame, self.params.depth_trunc)
+        reduced = self.acc.reduce(world, rgb, pose[:3, 3])
         return _Prepared(live.meta.pose, color_path, depth_path, frame, reduced)
 
     def _integrate(self, prepared: _Prepared | str) -> None:
