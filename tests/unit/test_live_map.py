@@ -8,7 +8,6 @@ import numpy as np
 from ovsg.core.fusion import VoxelAccumulator
 from ovsg.ingestion.live import _MapState, stable_ids
 
-
 CAMERA = np.array([0.5, -0.25, 1.5])  # where the frames were seen from (fusion keeps it per voxel)
 
 
