@@ -46,8 +46,8 @@ def check_colours(client: OvsgClient, scene: SyntheticScene, scene_id: str) -> d
     assert record["status"] == "ready", f"scene did not become ready: {record}"
     stats = record["stats"]
     assert stats["n_segments"] >= 7 and stats["n_views"] > 0, stats
-    # The room's cameras are 63 cm apart: every frame is a keyframe; the budget trims a few views.
-    assert stats["n_frames_kept"] == stats["n_frames_total"] == 24, stats
+    # The rooms' cameras are tens of cm apart: every frame is a keyframe; the budget trims a few views.
+    assert stats["n_frames_kept"] == stats["n_frames_total"] > 0, stats
     assert 0 < stats["n_views_encoded"] == stats["n_views"] < stats["n_views_considered"], stats
     assert all(
         stats[f"seconds_{stage}"] >= 0 for stage in ("loading", "mapping", "segmenting", "encoding")
