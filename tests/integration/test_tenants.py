@@ -85,7 +85,9 @@ def test_a_tenant_sees_only_its_own_scenes(serve) -> None:
     api.created.append(uploaded)
     assert api.store.require_scene(uploaded).tenant == "acme"
 
-    listed = {name: {s["id"] for s in api.http.get("/v1/scenes", headers=h).json()} for name, h in
+    # Of this test's scenes (the shared test database may hold other tests' default-tenant scenes).
+    mine = {acme, globex, plain, uploaded}
+    listed = {name: {s["id"] for s in api.http.get("/v1/scenes", headers=h).json()} & mine for name, h in
               [("acme", ACME), ("globex", GLOBEX), ("plain", PLAIN)]}  # fmt: skip
     assert listed == {"acme": {acme, uploaded}, "globex": {globex}, "plain": {plain}}
 
