@@ -40,7 +40,10 @@ bench: venv bench-deps ## run every benchmark (prints numbers and ratios; see be
 	OMP_NUM_THREADS=1 $(PY) bench/segmentation.py
 	OMP_NUM_THREADS=1 $(PY) bench/crops.py
 	OMP_NUM_THREADS=1 $(PY) bench/relations.py
+	OMP_NUM_THREADS=1 $(PY) bench/recovery.py --redkitchen
 	OMP_NUM_THREADS=1 $(PY) bench/live.py
+	OMP_NUM_THREADS=1 $(PY) bench/view_budget.py
+	OMP_NUM_THREADS=1 $(PY) bench/keyframes.py
 	$(PY) bench/encoder.py
 
 viewer: ## rebuild the viewer bundle (three.js + esbuild from npm) into services/ovsg/query/viewer_static
