@@ -199,22 +199,7 @@ def segment_points(
             nbr, n_smooth, curvature, _seed_order(curvature, order), np.float32(curvature_threshold)
         )
         labels_grid, n_segments = _relabel(raw, sizes, min_size, max_size)
-        labels = np.empty(len(points), dtype=np.int32)
-        labels[order] = labels_grid
-        normals_out = np.empty_like(normals)
-        normals_out[order] = normals
-        curvature_out = np.empty_like(curvature)
-        curvature_out[order] = curvature
-        end = time.perf_counter()
-    return Segmentation(
-        labels=labels,
-        normals=normals_out,
-        curvature=curvature_out,
-        n_segments=n_segments,
-        n_unassigned=int(np.count_nonzero(labels < 0)),
-        seconds_normals=mid - start,
-        seconds_growing=end - mid,
-    )
+    return _in_input_order(order, labels_grid, normals, curvature, n_segments, mid - start, start)
 
 
 def _structure_planes(xyz: np.ndarray, labels: np.ndarray, extent: float, thickness: float) -> np.ndarray:
@@ -430,19 +415,32 @@ def segment_convex(
         labels_grid = np.full(len(points), -1, dtype=np.int32)
         labels_grid[assigned] = rank[dense]
         n_segments = len(sizes)
-        labels = np.empty(len(points), dtype=np.int32)
-        labels[order] = labels_grid
-        normals_out = np.empty_like(normals)
-        normals_out[order] = normals
-        curvature_out = np.empty_like(curvature)
-        curvature_out[order] = curvature
-        end = time.perf_counter()
+    return _in_input_order(order, labels_grid, normals, curvature, n_segments, mid - start, start)
+
+
+def _in_input_order(
+    order: np.ndarray,
+    labels_grid: np.ndarray,
+    normals: np.ndarray,
+    curvature: np.ndarray,
+    n_segments: int,
+    seconds_normals: float,
+    start: float,
+) -> Segmentation:
+    """The result of a segmenter that worked in grid order (``points[order]``), back in the
+    caller's point order."""
+    labels = np.empty(len(order), dtype=np.int32)
+    labels[order] = labels_grid
+    normals_out = np.empty_like(normals)
+    normals_out[order] = normals
+    curvature_out = np.empty_like(curvature)
+    curvature_out[order] = curvature
     return Segmentation(
         labels=labels,
         normals=normals_out,
         curvature=curvature_out,
         n_segments=n_segments,
         n_unassigned=int(np.count_nonzero(labels < 0)),
-        seconds_normals=mid - start,
-        seconds_growing=end - mid,
+        seconds_normals=seconds_normals,
+        seconds_growing=time.perf_counter() - start - seconds_normals,
     )
