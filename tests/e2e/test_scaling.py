@@ -37,7 +37,8 @@ pytestmark = [pytest.mark.slow, pytest.mark.redis]
 
 # A real CLIP architecture keeps encoding busy long enough to change the replica set under it.
 MODEL = "random:ViT-B-32"
-PARAMS = {**E2E_PARAMS, "max_views": 3}
+# Every view (no budget): the scene must still be encoding when the new replica joins the name.
+PARAMS = {**E2E_PARAMS, "max_views": None}
 NAME = "encoder.ovsg.test"
 ADDRESSES = ["127.0.0.2", "127.0.0.3"]
 
