@@ -52,9 +52,19 @@ def test_a_first_map_numbers_its_objects_from_zero() -> None:
     assert ids.tolist() == [0, 1, 2] and next_id == 3
 
 
+def _reduce_by_key(keys: np.ndarray, sums: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The plain numpy reference: rows sharing a key summed in their order (``np.add.at`` is
+    unbuffered, in index order); keys come back sorted and unique."""
+    unique, inverse = np.unique(keys, return_inverse=True)
+    total, n = np.zeros((len(unique), sums.shape[1])), np.zeros(len(unique), np.int64)
+    np.add.at(total, inverse, sums)
+    np.add.at(n, inverse, counts)
+    return unique, total, n
+
+
 def test_the_frame_kernel_sums_as_the_numpy_reduction_does() -> None:
-    """Within float64 rounding (the order of the additions differs from numpy's reduceat)."""
-    from ovsg.core.fusion import _pack, _reduce_by_key
+    """Bit for bit: both add a voxel's pixels in pixel order."""
+    from ovsg.core.fusion import _pack
 
     rng = np.random.default_rng(5)
     world, rgb = rng.uniform(-1, 1, (50000, 3)), rng.integers(0, 255, (50000, 3)).astype(np.uint8)
@@ -65,8 +75,30 @@ def test_the_frame_kernel_sums_as_the_numpy_reduction_does() -> None:
         np.ones(50000, np.int64),
     )
     assert np.array_equal(got.keys, keys) and np.array_equal(got.counts, counts)
-    np.testing.assert_allclose(got.sums[:, :6], sums, rtol=1e-12, atol=1e-12)
+    assert np.array_equal(got.sums[:, :6], sums)
     np.testing.assert_array_equal(got.sums[:, 6:], counts[:, None] * CAMERA)  # camera per voxel
+
+
+def test_the_grid_adds_frames_as_the_numpy_reduction_does() -> None:
+    """The hash grid against sorting every frame's voxel rows together (frames in order), bit for
+    bit, through several growths of the table and across frames that share voxels."""
+    rng = np.random.default_rng(11)
+    acc = VoxelAccumulator(0.02, 0.1)
+    frames = [
+        acc.reduce(rng.normal(s * 0.1, 0.3, (20000, 3)), rng.integers(0, 255, (20000, 3)), CAMERA)
+        for s in range(8)
+    ]
+    for p, frame in enumerate(frames):
+        acc.add_reduced(p, frame)
+    keys, sums, counts = _reduce_by_key(
+        np.concatenate([f.keys for f in frames]),
+        np.concatenate([f.sums for f in frames]),
+        np.concatenate([f.counts for f in frames]),
+    )
+    cloud = acc.finish(list(range(8)))
+    assert np.array_equal(acc.keys, keys)
+    assert np.array_equal(cloud.points, (sums[:, :3] / counts[:, None]).astype(np.float32))
+    assert int(counts.sum()) == 8 * 20000 and len(keys) > 1 << 10  # shared voxels, and growth
 
 
 def test_the_backprojection_kernel_is_the_numpy_formula() -> None:

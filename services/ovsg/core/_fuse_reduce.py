@@ -1,38 +1,122 @@
-"""The per-frame voxel reduction of fusion as one pass (numba): numpy's version built a (pixels, 6)
-matrix, gathered it in key order and reduced it (~70 ms of a 640x480 frame), this sums in place
-(~4x faster), which is what lets a live scene keep up with a sensor."""
+"""Fusion's numba kernels: back-projection, the per-frame voxel reduction and the running grid.
+
+Both reductions are hash tables (open addressing on the packed voxel key) rather than sorts: numpy's
+version argsorted every frame's ~300k packed keys and then re-sorted the whole grid with its
+pending frames (argsort + reduceat over 9 float64 columns) every ~2 M rows, ~10 s of the 13 s of
+100 redkitchen frames. A hash touches each pixel and each frame voxel once. numpy has no grouped
+sum without a sort, and open3d's voxel grid neither keeps running sums nor provenance, hence by hand.
+
+Summation order is what the numpy version did, so the results are bit for bit the same: a frame's
+voxel sums add its pixels in row-major order, and the grid adds each frame's sums in frame order.
+"""
 
 from __future__ import annotations
 
 import numba as nb
 import numpy as np
 
+_EMPTY = -1  # packed keys are non-negative (fusion offsets every axis)
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)  # Fibonacci hashing: spreads neighbouring voxel keys
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _slot(key: np.int64, shift: np.uint64) -> np.int64:
+    return np.int64((np.uint64(key) * _GOLDEN) >> shift)
+
 
 @nb.njit(cache=True, nogil=True)
-def sum_runs(
-    order: np.ndarray, sorted_keys: np.ndarray, world: np.ndarray, rgb: np.ndarray
+def reduce_frame(
+    world: np.ndarray, rgb: np.ndarray, voxel_size: float, bits: int, offset: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per run of equal ``sorted_keys`` (``sorted_keys = keys[order]``): the key, the sums of
-    x y z r g b of its pixels ``order[i]`` (added in that order) and their count."""
-    n = len(order)
-    runs = 0
-    for i in range(n):
-        if i == 0 or sorted_keys[i] != sorted_keys[i - 1]:
-            runs += 1
-    keys = np.empty(runs, np.int64)
-    sums = np.zeros((runs, 6), np.float64)
-    counts = np.zeros(runs, np.int64)
-    r = -1
-    for i in range(n):
-        if i == 0 or sorted_keys[i] != sorted_keys[i - 1]:
-            r += 1
-            keys[r] = sorted_keys[i]
-        p = order[i]
+    """The frame's voxels: sorted unique packed keys of ``floor(world / voxel_size)``, the sums of
+    x y z r g b of their pixels (added in pixel order) and their pixel counts."""
+    n = world.shape[0]
+    log2 = 4
+    while (1 << log2) < 2 * n:
+        log2 += 1
+    shift = np.uint64(64 - log2)
+    mask = (1 << log2) - 1
+    table_keys = np.full(1 << log2, _EMPTY, np.int64)
+    table_voxel = np.empty(1 << log2, np.int64)
+    voxel_keys = np.empty(n, np.int64)
+    sums = np.zeros((n, 6), np.float64)
+    counts = np.zeros(n, np.int64)
+    m = 0
+    last_key, last_voxel = np.int64(_EMPTY), np.int64(-1)
+    for p in range(n):
+        key = np.int64(0)
         for c in range(3):
-            sums[r, c] += world[p, c]
-            sums[r, 3 + c] += np.float64(rgb[p, c])
-        counts[r] += 1
-    return keys, sums, counts
+            key = (key << bits) | (np.int64(np.floor(world[p, c] / voxel_size)) + offset)
+        if key == last_key:  # image neighbours mostly share a voxel: skip the probe
+            v = last_voxel
+        else:
+            s = _slot(key, shift)
+            while table_keys[s] != key and table_keys[s] != _EMPTY:
+                s = (s + 1) & mask
+            if table_keys[s] == _EMPTY:
+                table_keys[s] = key
+                table_voxel[s] = m
+                voxel_keys[m] = key
+                m += 1
+            v = table_voxel[s]
+            last_key, last_voxel = key, v
+        for c in range(3):
+            sums[v, c] += world[p, c]
+            sums[v, 3 + c] += np.float64(rgb[p, c])
+        counts[v] += 1
+    order = np.argsort(voxel_keys[:m])
+    return voxel_keys[:m][order], sums[:m][order], counts[:m][order]
+
+
+@nb.njit(cache=True, nogil=True)
+def grid_insert(
+    table_keys: np.ndarray,
+    table_row: np.ndarray,
+    grid_keys: np.ndarray,
+    grid_sums: np.ndarray,
+    grid_counts: np.ndarray,
+    log2: int,
+    n_rows: int,
+    keys: np.ndarray,
+    sums: np.ndarray,
+    counts: np.ndarray,
+) -> int:
+    """Add a frame's voxel rows to the running grid; returns the grid's new row count. The caller
+    keeps the table (2**log2 slots) at most half full and the grid arrays long enough for every
+    new key."""
+    mask = (1 << log2) - 1
+    shift = np.uint64(64 - log2)
+    for j in range(len(keys)):
+        key = keys[j]
+        s = _slot(key, shift)
+        while table_keys[s] != key and table_keys[s] != _EMPTY:
+            s = (s + 1) & mask
+        if table_keys[s] == _EMPTY:
+            table_keys[s] = key
+            table_row[s] = n_rows
+            grid_keys[n_rows] = key
+            n_rows += 1
+        r = table_row[s]
+        for c in range(sums.shape[1]):
+            grid_sums[r, c] += sums[j, c]
+        grid_counts[r] += counts[j]
+    return n_rows
+
+
+@nb.njit(cache=True, nogil=True)
+def grid_table(grid_keys: np.ndarray, log2: int) -> tuple[np.ndarray, np.ndarray]:
+    """A hash table of 2**log2 slots over ``grid_keys`` (unique): key and grid row per slot."""
+    table_keys = np.full(1 << log2, _EMPTY, np.int64)
+    table_row = np.empty(1 << log2, np.int64)
+    mask = (1 << log2) - 1
+    shift = np.uint64(64 - log2)
+    for r in range(len(grid_keys)):
+        s = _slot(grid_keys[r], shift)
+        while table_keys[s] != _EMPTY:
+            s = (s + 1) & mask
+        table_keys[s] = grid_keys[r]
+        table_row[s] = r
+    return table_keys, table_row
 
 
 @nb.njit(cache=True, nogil=True)

@@ -1,7 +1,7 @@
 """Fusion of RGB-D frames into one voxel-downsampled, coloured point cloud with provenance.
 
-Memory stays bounded for long sequences: frames are folded into running per-voxel sums in chunks,
-so the working set is O(voxels + one chunk of pixels), never O(frames x pixels). Provenance (which
+Memory stays bounded for long sequences: frames are folded into running per-voxel sums one by
+one, so the working set is O(voxels + one frame of pixels), never O(frames x pixels). Provenance (which
 frames saw a point) is kept per *block* of ``provenance_block`` metres rather than per point: the
 candidate frames of a segment are the frames that saw any block it touches, a superset that the
 depth test of view association then narrows; this keeps provenance O(blocks x frames), ~1000x
@@ -10,12 +10,14 @@ smaller than per-point lists at 1 cm voxels (a 2,000-frame sequence fits in a fe
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
-from ._fuse_reduce import backproject_pixels, sum_runs
+from ._fuse_reduce import backproject_pixels, grid_insert, grid_table, reduce_frame
 from .datasets.base import Frame
 
 ProgressFn = Callable[[float], None]
@@ -66,17 +68,9 @@ def backproject(frame: Frame, depth_trunc: float) -> tuple[np.ndarray, np.ndarra
     )
 
 
-def _reduce_by_key(keys: np.ndarray, sums: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Sum rows of ``sums`` and ``counts`` that share a key; keys come back sorted and unique."""
-    order = np.argsort(keys, kind="stable")
-    keys = keys[order]
-    starts = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]])
-    return keys[starts], np.add.reduceat(sums[order], starts, axis=0), np.add.reduceat(counts[order], starts)
-
-
 @dataclass(frozen=True)
 class ReducedFrame:
-    """One frame's pixels summed per voxel, and the provenance blocks it touched."""
+    """One frame's pixels summed per voxel (keys sorted), and the provenance blocks it touched."""
 
     keys: np.ndarray
     sums: np.ndarray
@@ -85,34 +79,39 @@ class ReducedFrame:
 
 
 class VoxelAccumulator:
-    """Running per-voxel sums of position and colour.
+    """Running per-voxel sums of position, colour and camera position.
 
     Each frame is first reduced to its own voxels (a frame has ~10x more pixels than voxels at
-    typical resolutions), then frames are merged into the running grid in chunks.
+    typical resolutions), then its voxel sums are added to the grid, a hash table over the voxel
+    keys (``_fuse_reduce``): the cost of a frame does not grow with the map, and the grid only
+    sorts when it is read (``snapshot``, ``finish``).
     """
 
     def __init__(self, voxel_size: float, block_size: float):
         self.voxel_size = voxel_size
         self.block_size = block_size
-        self.keys = np.zeros(0, dtype=np.int64)
-        self.sums = np.zeros((0, 9), dtype=np.float64)  # x y z r g b, camera x y z
-        self.counts = np.zeros(0, dtype=np.int64)
-        self._pending: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-        self._pending_rows = 0
+        self._rows = 0  # grid rows in use, in order of first observation
+        self._grid_keys = np.zeros(0, dtype=np.int64)
+        self._grid_sums = np.zeros((0, 9), dtype=np.float64)  # x y z r g b, camera x y z
+        self._grid_counts = np.zeros(0, dtype=np.int64)
+        self._log2 = 10
+        self._table_keys, self._table_row = grid_table(self._grid_keys, self._log2)
         self._block_pairs: list[np.ndarray] = []  # unique (block key, frame position) pairs
-        # The last snapshot's grid and how many pending frames it holds: the next one adds only
-        # the frames since (still summing each voxel's frames in order, as one reduction does).
-        self._snap: tuple[np.ndarray, np.ndarray, np.ndarray, int] | None = None
+        # The grid in key order as last read, until the next frame comes.
+        self._in_order: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    @property
+    def keys(self) -> np.ndarray:
+        """The grid's voxel keys, sorted."""
+        return self._sorted()[0]
 
     def add(self, position: int, world: np.ndarray, rgb: np.ndarray, camera_position: np.ndarray) -> None:
         self.add_reduced(position, self.reduce(world, rgb, camera_position))
 
     def reduce(self, world: np.ndarray, rgb: np.ndarray, camera_position: np.ndarray) -> ReducedFrame:
         """The costly part of ``add``, independent of the grid (threads may run it ahead)."""
-        packed = _pack(np.floor(world / self.voxel_size))
-        order = np.argsort(packed, kind="stable")
-        keys, sums, counts = sum_runs(
-            order, packed[order], np.ascontiguousarray(world), np.ascontiguousarray(rgb)
+        keys, sums, counts = reduce_frame(
+            np.ascontiguousarray(world), np.ascontiguousarray(rgb), float(self.voxel_size), _BITS, _OFFSET
         )
         # The camera position once per voxel of the frame (weighted by its pixels), not per pixel.
         sums = np.concatenate([sums, counts[:, None] * camera_position], axis=1)
@@ -123,43 +122,59 @@ class VoxelAccumulator:
     def add_reduced(self, position: int, frame: ReducedFrame) -> None:
         bkeys = frame.block_keys
         self._block_pairs.append(np.stack([bkeys, np.full(len(bkeys), position, dtype=np.int64)], axis=1))
-        self._pending.append((frame.keys, frame.sums, frame.counts))
-        self._pending_rows += len(frame.keys)
-        if self._pending_rows > 2_000_000:
-            self._merge()
-
-    def _merge(self) -> None:
-        if not self._pending:
-            return
-        self.keys, self.sums, self.counts = _reduce_by_key(
-            np.concatenate([self.keys] + [k for k, _, _ in self._pending]),
-            np.concatenate([self.sums] + [s for _, s, _ in self._pending]),
-            np.concatenate([self.counts] + [c for _, _, c in self._pending]),
-        )
-        self._pending, self._pending_rows = [], 0
-        self._snap = None
-        if len(self._block_pairs) > 64:  # keep the pair list compact as well
+        if len(self._block_pairs) > 64:  # keep the pair list compact
             self._block_pairs = [np.unique(np.concatenate(self._block_pairs), axis=0)]
+        self._reserve(self._rows + len(frame.keys))
+        self._rows = grid_insert(
+            self._table_keys,
+            self._table_row,
+            self._grid_keys,
+            self._grid_sums,
+            self._grid_counts,
+            self._log2,
+            self._rows,
+            frame.keys,
+            frame.sums,
+            frame.counts,
+        )
+        self._in_order = None
+
+    def _reserve(self, rows: int) -> None:
+        """Room for ``rows`` grid rows: arrays grown by doubling, the hash table kept half empty."""
+        if rows > len(self._grid_keys):
+            size = max(rows, 2 * len(self._grid_keys))
+            used = self._rows
+            keys, sums, counts = self._grid_keys, self._grid_sums, self._grid_counts
+            self._grid_keys = np.zeros(size, dtype=np.int64)
+            self._grid_sums = np.zeros((size, 9), dtype=np.float64)
+            self._grid_counts = np.zeros(size, dtype=np.int64)
+            self._grid_keys[:used], self._grid_sums[:used], self._grid_counts[:used] = (
+                keys[:used],
+                sums[:used],
+                counts[:used],
+            )
+        if 2 * rows > 1 << self._log2:
+            while 2 * rows > 1 << self._log2:
+                self._log2 += 1
+            self._table_keys, self._table_row = grid_table(self._grid_keys[: self._rows], self._log2)
+
+    def _sorted(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The grid's keys, sums and counts in key order (what segmentation and live ids expect)."""
+        if self._in_order is None:
+            order = np.argsort(self._grid_keys[: self._rows])
+            self._in_order = (self._grid_keys[order], self._grid_sums[order], self._grid_counts[order])
+        return self._in_order
 
     def finish(self, frame_ids: list[int]) -> FusedCloud:
-        self._merge()
-        return self._cloud(self.sums, self.counts, frame_ids)
+        _, sums, counts = self._sorted()
+        return self._cloud(sums, counts, frame_ids)
 
     def snapshot(self, frame_ids: list[int]) -> tuple[FusedCloud, np.ndarray]:
         """The cloud of the frames added so far and each point's voxel key, leaving the
         accumulator as it was: a live scene looks at its map many times, and its last ``finish``
-        must be the very computation an upload of the same frames does (merging at other points
-        would change the order of the float sums)."""
-        if not self._pending:
-            return self._cloud(self.sums, self.counts, frame_ids), self.keys
-        base_keys, base_sums, base_counts, done = self._snap or (self.keys, self.sums, self.counts, 0)
-        rest = self._pending[done:]
-        keys, sums, counts = _reduce_by_key(
-            np.concatenate([base_keys] + [k for k, _, _ in rest]),
-            np.concatenate([base_sums] + [s for _, s, _ in rest]),
-            np.concatenate([base_counts] + [c for _, _, c in rest]),
-        )
-        self._snap = (keys, sums, counts, len(self._pending))
+        must be the very computation an upload of the same frames does (reading the grid does not
+        change it: every frame's sums are added once, in frame order)."""
+        keys, sums, counts = self._sorted()
         return self._cloud(sums, counts, frame_ids), keys
 
     def _cloud(self, sums: np.ndarray, counts: np.ndarray, frame_ids: list[int]) -> FusedCloud:
@@ -196,6 +211,22 @@ class VoxelAccumulator:
         )
 
 
+def _read_ahead(frames: Iterable[Frame], depth: int = 2) -> Iterator[Frame]:
+    """``frames``, the next ``depth`` of them decoded on a thread while this one is fused: the
+    image decoders and fusion's kernels release the GIL, so decoding (~20 ms of a 640x480 frame)
+    overlaps fusing. Errors of the source come out where its frame would have."""
+    source = iter(frames)
+    with ThreadPoolExecutor(1, thread_name_prefix="fusion-read-ahead") as pool:
+        ahead = deque(pool.submit(next, source, None) for _ in range(depth))
+        try:
+            while (frame := ahead.popleft().result()) is not None:
+                ahead.append(pool.submit(next, source, None))
+                yield frame
+        finally:
+            for future in ahead:
+                future.cancel()
+
+
 def fuse_frames(
     frames: Iterable[Frame],
     voxel_size: float,
@@ -207,7 +238,7 @@ def fuse_frames(
     """Back-project every frame, fold it into a voxel grid, return voxel means with provenance."""
     acc = VoxelAccumulator(voxel_size, max(provenance_block, voxel_size))
     frame_ids: list[int] = []
-    for position, frame in enumerate(frames):
+    for position, frame in enumerate(_read_ahead(frames)):
         world, rgb = backproject(frame, depth_trunc)
         acc.add(position, world, rgb, frame.world_T_camera[:3, 3])
         frame_ids.append(frame.index)
