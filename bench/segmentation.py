@@ -36,34 +36,39 @@ PCL_SOURCE = REPO / "bench" / "pcl" / "region_growing.cpp"
 PCL_PACKAGES = ["pcl_segmentation", "pcl_features", "pcl_io", "pcl_search", "pcl_kdtree", "pcl_common"]
 
 
-def write_pcd(path: Path, points: np.ndarray) -> None:
-    """Binary PCD with float32 x y z: both programs read exactly the same coordinates."""
-    points = np.ascontiguousarray(points, dtype=np.float32)
-    n = len(points)
+def write_pcd(path: Path, points: np.ndarray, normals: np.ndarray | None = None) -> None:
+    """Binary PCD with float32 x y z (and normal_x normal_y normal_z if given): both programs read
+    exactly the same coordinates."""
+    fields = np.ascontiguousarray(points, dtype=np.float32)
+    names = "x y z"
+    if normals is not None:
+        fields = np.ascontiguousarray(np.concatenate([fields, normals.astype(np.float32)], axis=1))
+        names += " normal_x normal_y normal_z"
+    n, width = fields.shape
     header = (
-        "# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\n"
-        f"COUNT 1 1 1\nWIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA binary\n"
+        f"# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\nFIELDS {names}\n"
+        f"SIZE {' '.join(['4'] * width)}\nTYPE {' '.join(['F'] * width)}\nCOUNT {' '.join(['1'] * width)}\n"
+        f"WIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA binary\n"
     )
     with open(path, "wb") as f:
         f.write(header.encode("ascii"))
-        f.write(points.tobytes())
+        f.write(fields.tobytes())
 
 
-def build_pcl_program(workdir: Path) -> Path:
-    binary = workdir / "pcl_region_growing"
-    if binary.exists() and binary.stat().st_mtime > PCL_SOURCE.stat().st_mtime:
+def build_pcl_program(workdir: Path, source: Path = PCL_SOURCE, packages: list[str] = PCL_PACKAGES) -> Path:
+    """``source`` (a bench/pcl/*.cpp) compiled against the system's PCL into ``workdir``, unless
+    the binary there is newer than the source."""
+    binary = workdir / f"pcl_{source.stem}"
+    if binary.exists() and binary.stat().st_mtime > source.stat().st_mtime:
         return binary
-    if (
-        shutil.which("pkg-config") is None
-        or subprocess.run(["pkg-config", "--exists", *PCL_PACKAGES]).returncode
-    ):
+    if shutil.which("pkg-config") is None or subprocess.run(["pkg-config", "--exists", *packages]).returncode:
         sys.exit("PCL not found: apt-get install -y libpcl-dev pkg-config g++")
     # pkg-config rather than CMake: Debian's PCLConfig.cmake pulls in a VTK target set that fails to
     # configure without MPI's CMake files.
     flags = subprocess.run(
-        ["pkg-config", "--cflags", "--libs", *PCL_PACKAGES], check=True, capture_output=True, text=True
+        ["pkg-config", "--cflags", "--libs", *packages], check=True, capture_output=True, text=True
     ).stdout.split()
-    cmd = ["g++", "-O2", "-std=c++17", "-fopenmp", str(PCL_SOURCE), "-o", str(binary), *flags]
+    cmd = ["g++", "-O2", "-std=c++17", "-fopenmp", str(source), "-o", str(binary), *flags]
     print("building the PCL peer:", " ".join(cmd[:6]), "... $(pkg-config ...)")
     subprocess.run(cmd, check=True, stderr=subprocess.DEVNULL)
     return binary
