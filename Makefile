@@ -32,12 +32,14 @@ proto: ## regenerate the checked-in gRPC stubs from proto/ovsg/v1
 	$(PY) -m grpc_tools.protoc -Iproto --python_out=services --grpc_python_out=services \
 	  --pyi_out=services proto/ovsg/v1/*.proto
 
-bench-deps: ## apt packages the benchmarks need (PCL 1.13 for bench/segmentation.py)
-	@pkg-config --exists pcl_segmentation-1.13 2>/dev/null || \
+bench-deps: ## apt packages the benchmarks need (PCL 1.13 for bench/segmentation.py and bench/lccp.py)
+	@pkg-config --exists 'pcl_segmentation >= 1.13' 2>/dev/null || \
 	  (apt-get update -qq && apt-get install -y -qq libpcl-dev pkg-config g++)
 
 bench: venv bench-deps ## run every benchmark (prints numbers and ratios; see bench/*.py)
 	OMP_NUM_THREADS=1 $(PY) bench/segmentation.py
+	OMP_NUM_THREADS=1 $(PY) bench/lccp.py
+	OMP_NUM_THREADS=1 $(PY) bench/mapping.py
 	OMP_NUM_THREADS=1 $(PY) bench/crops.py
 	OMP_NUM_THREADS=1 $(PY) bench/relations.py
 	OMP_NUM_THREADS=1 $(PY) bench/recovery.py --redkitchen

@@ -10,11 +10,14 @@ as normals, which ``ovsg segment --method convex`` reads and PCL's program ignor
 - real: 7-Scenes redkitchen, every 5th of frames 0-499, 1 cm voxel, depth cut at 4 m (the frames and
   settings of bench/fuse_redkitchen.py).
 Per cloud, each in its own process reporting its own seconds (after loading) and peak RSS:
-- PCL 1.13: bench/pcl/lccp.cpp, the parameters of PCL's LCCP example (concavity tolerance 10 deg,
-  smoothness check 0.1, colour 0 / spatial 1 / normal 4) with voxel resolution = the cloud's voxel
-  and seed resolution = max(3 cm, 3 voxels) (the example's 3 cm seed at our 1 cm; 6 cm at 2 cm, so
-  that a supervoxel still spans several voxels); the cloud is centred on the mean camera position
-  first, since PCL orients supervoxel normals towards the origin and a fused room is seen from inside;
+- PCL 1.13: bench/pcl/lccp.cpp with the parameters of PCL's LCCP example (concavity tolerance
+  10 deg, smoothness check 0.1, colour 0 / spatial 1 / normal 4) and its -ec -sc switches (extended
+  convexity, sanity criterion: without them one noisy convex edge joins the floor, walls and 10 of
+  11 objects into one segment), voxel resolution = the cloud's voxel, seed resolution = max(3 cm,
+  3 voxels) (the example's 3 cm seed at our 1 cm; 6 cm at 2 cm, so that a supervoxel still spans
+  several voxels); normals: k = 60 nearest neighbours (NormalEstimationOMP, as ovsg's k) flipped
+  towards each point's view direction, since PCL's own flip towards the origin only suits a single
+  camera's cloud;
 - ovsg: ``python -m ovsg.cli.segment --method convex`` (segment_convex's defaults, min size 50).
 LCCP labels every supervoxel: segments under 50 points count as unassigned, as ovsg's min size does.
 Quality: synthetic, the recovery metric of tests/synthetic/recovery.py; redkitchen, the unassigned
@@ -63,7 +66,7 @@ def small_segments_unassigned(labels: np.ndarray, min_size: int = MIN_SIZE) -> n
 
 
 def both(
-    name: str, cloud: FusedCloud, cameras: np.ndarray, voxel: float, workdir: Path, binary: Path, threads: int
+    name: str, cloud: FusedCloud, voxel: float, workdir: Path, binary: Path, threads: int
 ) -> tuple[dict, np.ndarray, dict, np.ndarray]:
     """PCL's LCCP and ovsg's convex segmenter on ``cloud``, each in its own process."""
     pcd, pcl_out, our_out = (
@@ -72,10 +75,10 @@ def both(
         workdir / f"{name}-ours.npy",
     )
     write_pcd(pcd, cloud.points, cloud.view_dirs)
-    centre = cameras.mean(axis=0)
     seed = max(0.03, 3 * voxel)
     env = dict(os.environ, OMP_NUM_THREADS=str(threads))
-    settings = [str(voxel), str(seed), "10", "0.1", "0", *(f"{c:.6f}" for c in centre)]
+    # voxel seed knn concavity smoothness min_segment_size threads extended sanity
+    settings = [str(voxel), str(seed), "60", "10", "0.1", "0", str(threads), "1", "1"]
     pcl = run([str(binary), str(pcd), str(pcl_out), *settings], env)
     our_cmd = [
         sys.executable,
@@ -113,10 +116,7 @@ def synthetic(seeds: list[int], workdir: Path, binary: Path, threads: int) -> li
     for seed in seeds:
         scene = with_sensor(make_cluttered_room(seed), SensorModel(), seed)
         cloud = fuse_scene(scene, voxel)
-        cameras = np.stack([pose[:3, 3] for pose in scene.poses])
-        pcl, pcl_labels, ours, our_labels = both(
-            f"room{seed}", cloud, cameras, voxel, workdir, binary, threads
-        )
+        pcl, pcl_labels, ours, our_labels = both(f"room{seed}", cloud, voxel, workdir, binary, threads)
         truth = point_truth(scene, cloud.points)
         names = {o.id: o.name for o in scene.objects}
         print(f"noisy room seed {seed} ({len(cloud.points):,} points at {voxel * 100:.0f} cm):")
@@ -134,8 +134,7 @@ def redkitchen(workdir: Path, binary: Path, threads: int) -> float:
     dataset = open_dataset(REDKITCHEN, "7scenes")
     plan = stages.FramePlan(list(range(0, 500, 5)), len(dataset))
     cloud = stages.fuse(dataset, plan, params)
-    cameras = np.stack([dataset.pose(i)[:3, 3] for i in plan.positions])
-    pcl, pcl_labels, ours, our_labels = both("redkitchen", cloud, cameras, 0.01, workdir, binary, threads)
+    pcl, pcl_labels, ours, our_labels = both("redkitchen", cloud, 0.01, workdir, binary, threads)
     n = len(cloud.points)
     print(f"redkitchen ({len(plan.positions)} frames, {n:,} points at 1 cm):")
     for label, labels in (("PCL LCCP", pcl_labels), ("ovsg convex", our_labels)):

@@ -1,16 +1,22 @@
 // PCL peer of ovsg's "convex" segmenter: SupervoxelClustering + LCCPSegmentation (Stein et al. CVPR
 // 2014), set up as PCL's examples/segmentation/example_lccp_segmentation.cpp does.
-// Usage: pcl_lccp CLOUD.pcd LABELS.bin voxel seed [concavity_deg smoothness min_segment_size vx vy vz]
+// Usage: pcl_lccp CLOUD.pcd LABELS.bin voxel seed [knn concavity_deg smoothness min_segment_size threads extended sanity]
 // Defaults after voxel and seed are the example's: concavity tolerance 10 deg, smoothness check on at
 // 0.1, no small-segment merging; colour importance 0, spatial 1, normal 4; no single-camera
 // transform (the cloud is fused from many views) and no supervoxel refinement.
-// vx vy vz: the point supervoxel normals are flipped towards (PCL flips them towards the origin):
-// the cloud is moved by -v before clustering, so a fused room can be oriented from inside.
+// Normals: PCL's supervoxels compute their own and flip them towards the origin, which only suits a
+// single camera's cloud (the example says so). A fused cloud's PCD carries, as its normal fields,
+// the direction each point was seen from (FusedCloud.view_dirs); with knn > 0 (default 60, as
+// ovsg's convex segmenter) the program estimates k-NN normals (NormalEstimationOMP), flips each
+// towards its view direction and gives them to the supervoxels (the information ovsg's segmenter
+// has). knn 0: the example's own normals.
 // Prints "points=... supervoxels=... supervoxel_seconds=... lccp_seconds=... seconds=... segments=...
 // peak_rss_mb=..."; LABELS.bin is int32 per point (LCCP segment label, -1 = in no supervoxel).
+#include <pcl/features/normal_3d_omp.h>
 #include <pcl/io/pcd_io.h>
 #include <pcl/point_types.h>
 #include <pcl/segmentation/lccp_segmentation.h>
+#include <pcl/search/kdtree.h>
 #include <pcl/segmentation/supervoxel_clustering.h>
 
 #include <chrono>
@@ -36,33 +42,53 @@ static double peak_rss_mb() {
 int main(int argc, char** argv) {
   if (argc < 5) {
     std::fprintf(stderr,
-                 "usage: %s CLOUD.pcd LABELS.bin voxel seed [concavity_deg smoothness min_segment_size vx vy vz]\n",
+                 "usage: %s CLOUD.pcd LABELS.bin voxel seed [knn concavity_deg smoothness min_segment_size threads extended sanity]\n",
                  argv[0]);
     return 2;
   }
   const float voxel = std::atof(argv[3]);
   const float seed = std::atof(argv[4]);
-  const float concavity = argc > 5 ? std::atof(argv[5]) : 10.0f;
-  const float smoothness = argc > 6 ? std::atof(argv[6]) : 0.1f;
-  const unsigned min_segment_size = argc > 7 ? std::atoi(argv[7]) : 0;
-  const float vx = argc > 10 ? std::atof(argv[8]) : 0.0f;
-  const float vy = argc > 10 ? std::atof(argv[9]) : 0.0f;
-  const float vz = argc > 10 ? std::atof(argv[10]) : 0.0f;
+  const int knn = argc > 5 ? std::atoi(argv[5]) : 60;
+  const float concavity = argc > 6 ? std::atof(argv[6]) : 10.0f;
+  const float smoothness = argc > 7 ? std::atof(argv[7]) : 0.1f;
+  const unsigned min_segment_size = argc > 8 ? std::atoi(argv[8]) : 0;
+  const int threads = argc > 9 ? std::atoi(argv[9]) : 0;
+  const bool extended = argc > 10 && std::atoi(argv[10]) != 0;  // the example's -ec (k factor 1)
+  const bool sanity = argc > 11 && std::atoi(argv[11]) != 0;    // the example's -sc
 
-  pcl::PointCloud<pcl::PointXYZ> xyz;
-  if (pcl::io::loadPCDFile(argv[1], xyz) != 0) return 1;
+  pcl::PointCloud<pcl::PointNormal> input;  // normal fields: the view directions
+  if (pcl::io::loadPCDFile(argv[1], input) != 0) return 1;
   pcl::PointCloud<PointT>::Ptr cloud(new pcl::PointCloud<PointT>);
-  cloud->resize(xyz.size());
-  for (std::size_t i = 0; i < xyz.size(); ++i) {
-    (*cloud)[i].x = xyz[i].x - vx;
-    (*cloud)[i].y = xyz[i].y - vy;
-    (*cloud)[i].z = xyz[i].z - vz;
+  cloud->resize(input.size());
+  for (std::size_t i = 0; i < input.size(); ++i) {
+    (*cloud)[i].x = input[i].x;
+    (*cloud)[i].y = input[i].y;
+    (*cloud)[i].z = input[i].z;
     (*cloud)[i].rgba = 0;
   }
 
   using Clock = std::chrono::steady_clock;
   const auto t0 = Clock::now();
   pcl::SupervoxelClustering<PointT> super(voxel, seed);
+  if (knn > 0) {
+    pcl::PointCloud<pcl::Normal>::Ptr normals(new pcl::PointCloud<pcl::Normal>);
+    pcl::NormalEstimationOMP<PointT, pcl::Normal> estimator;
+    estimator.setNumberOfThreads(threads);
+    estimator.setSearchMethod(pcl::search::KdTree<PointT>::Ptr(new pcl::search::KdTree<PointT>));
+    estimator.setInputCloud(cloud);
+    estimator.setKSearch(knn);
+    estimator.compute(*normals);
+    for (std::size_t i = 0; i < normals->size(); ++i) {
+      auto& n = (*normals)[i];
+      const auto& view = input[i];
+      if (n.normal_x * view.normal_x + n.normal_y * view.normal_y + n.normal_z * view.normal_z < 0) {
+        n.normal_x = -n.normal_x;
+        n.normal_y = -n.normal_y;
+        n.normal_z = -n.normal_z;
+      }
+    }
+    super.setNormalCloud(normals);
+  }
   super.setUseSingleCameraTransform(false);
   super.setInputCloud(cloud);
   super.setColorImportance(0.0f);
@@ -76,9 +102,9 @@ int main(int argc, char** argv) {
 
   pcl::LCCPSegmentation<PointT> lccp;
   lccp.setConcavityToleranceThreshold(concavity);
-  lccp.setSanityCheck(false);
+  lccp.setSanityCheck(sanity);
   lccp.setSmoothnessCheck(true, voxel, seed, smoothness);
-  lccp.setKFactor(0);
+  lccp.setKFactor(extended ? 1 : 0);
   lccp.setInputSupervoxels(supervoxels, adjacency);
   lccp.setMinSegmentSize(min_segment_size);
   lccp.segment();
