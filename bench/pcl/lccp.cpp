@@ -10,7 +10,7 @@
 // ovsg's convex segmenter) the program estimates k-NN normals (NormalEstimationOMP), flips each
 // towards its view direction and gives them to the supervoxels (the information ovsg's segmenter
 // has). knn 0: the example's own normals.
-// Prints "points=... supervoxels=... supervoxel_seconds=... lccp_seconds=... seconds=... segments=...
+// Prints "points=... supervoxels=... normals_seconds=... supervoxel_seconds=... lccp_seconds=... seconds=... segments=...
 // peak_rss_mb=..."; LABELS.bin is int32 per point (LCCP segment label, -1 = in no supervoxel).
 #include <pcl/features/normal_3d_omp.h>
 #include <pcl/io/pcd_io.h>
@@ -89,6 +89,7 @@ int main(int argc, char** argv) {
     }
     super.setNormalCloud(normals);
   }
+  const auto t_normals = Clock::now();
   super.setUseSingleCameraTransform(false);
   super.setInputCloud(cloud);
   super.setColorImportance(0.0f);
@@ -122,12 +123,13 @@ int main(int argc, char** argv) {
   }
   std::ofstream(argv[2], std::ios::binary)
       .write(reinterpret_cast<const char*>(labels.data()), labels.size() * sizeof(int));
-  const double supervoxel_s = std::chrono::duration<double>(t1 - t0).count();
+  const double normals_s = std::chrono::duration<double>(t_normals - t0).count();
+  const double supervoxel_s = std::chrono::duration<double>(t1 - t_normals).count();
   const double lccp_s = std::chrono::duration<double>(t2 - t1).count();
   std::printf(
-      "points=%zu supervoxels=%zu supervoxel_seconds=%.3f lccp_seconds=%.3f seconds=%.3f segments=%zu "
+      "points=%zu supervoxels=%zu normals_seconds=%.3f supervoxel_seconds=%.3f lccp_seconds=%.3f seconds=%.3f segments=%zu "
       "peak_rss_mb=%.0f\n",
-      cloud->size(), supervoxels.size(), supervoxel_s, lccp_s, supervoxel_s + lccp_s, segments.size(),
+      cloud->size(), supervoxels.size(), normals_s, supervoxel_s, lccp_s, normals_s + supervoxel_s + lccp_s, segments.size(),
       peak_rss_mb());
   return labelled->size() == cloud->size() ? 0 : 3;
 }
