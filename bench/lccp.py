@@ -98,7 +98,8 @@ def both(
 
 def timing_line(pcl: dict, ours: dict) -> str:
     return (
-        f"PCL {pcl['seconds']:.2f} s (supervoxels {pcl['supervoxel_seconds']:.2f} + LCCP "
+        f"PCL {pcl['seconds']:.2f} s (normals {pcl['normals_seconds']:.2f} + supervoxels "
+        f"{pcl['supervoxel_seconds']:.2f} + LCCP "
         f"{pcl['lccp_seconds']:.2f}; {int(pcl['supervoxels'])} supervoxels), peak RSS "
         f"{pcl['peak_rss_mb'] / 1024:.2f} GB | ovsg {ours['seconds']:.2f} s, peak RSS "
         f"{ours['peak_rss_mb'] / 1024:.2f} GB | ovsg {pcl['seconds'] / ours['seconds']:.1f}x faster"

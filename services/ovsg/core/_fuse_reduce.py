@@ -37,10 +37,11 @@ def reduce_frame(
     shift = np.uint64(64 - log2)
     mask = (1 << log2) - 1
     table_keys = np.full(1 << log2, _EMPTY, np.int64)
-    table_voxel = np.empty(1 << log2, np.int64)
+    table_voxel = np.empty(1 << log2, np.int32)
     voxel_keys = np.empty(n, np.int64)
-    sums = np.zeros((n, 6), np.float64)
-    counts = np.zeros(n, np.int64)
+    # Rows are zeroed as their voxel appears: a frame has ~4x fewer voxels than pixels.
+    sums = np.empty((n, 6), np.float64)
+    counts = np.empty(n, np.int64)
     m = 0
     last_key, last_voxel = np.int64(_EMPTY), np.int64(-1)
     for p in range(n):
@@ -57,6 +58,8 @@ def reduce_frame(
                 table_keys[s] = key
                 table_voxel[s] = m
                 voxel_keys[m] = key
+                sums[m, :] = 0.0
+                counts[m] = 0
                 m += 1
             v = table_voxel[s]
             last_key, last_voxel = key, v
