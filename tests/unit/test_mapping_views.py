@@ -7,7 +7,7 @@ import pytest
 
 from ovsg.core.crops import crop_and_resize, integer_boxes
 from ovsg.core.datasets.base import Frame
-from ovsg.core.fusion import backproject, fuse_frames
+from ovsg.core.fusion import VoxelAccumulator, backproject, fuse_frames
 from ovsg.core.views import ViewParams, associate_views, scale_box
 
 W, H = 64, 48
@@ -119,3 +119,29 @@ def test_crops_resize_the_box_content(size: int) -> None:
     assert crops.shape == (3, size, size, 3) and crops.dtype == np.uint8
     assert (crops[0] == (255, 0, 0)).all() and (crops[1] == (0, 0, 255)).all()
     np.testing.assert_array_equal(integer_boxes(np.array([[0.4, 0.2, 7.6, 9.9]]), W, H), [[0, 0, 8, 10]])
+
+
+def test_fusion_reads_frames_ahead_in_order_and_passes_their_errors_on() -> None:
+    """Frames decoded a thread ahead: same cloud as one by one, and a decode error comes out of
+    fuse_frames after the frames before it were taken, not swallowed by the reader thread."""
+    depth = np.full((H, W), 2.0)
+    frames = [_frame(i, depth, tx=0.1 * i) for i in range(5)]
+    ahead = fuse_frames(iter(frames), voxel_size=0.05, depth_trunc=4.0)
+    one_by_one = VoxelAccumulator(0.05, 0.1)
+    for p, f in enumerate(frames):
+        one_by_one.add(p, *backproject(f, 4.0), f.world_T_camera[:3, 3])
+    expected = one_by_one.finish([0, 1, 2, 3, 4])
+    assert ahead.frame_ids == [0, 1, 2, 3, 4]
+    assert np.array_equal(ahead.points, expected.points)
+    assert np.array_equal(ahead.view_dirs, expected.view_dirs)
+    taken: list[int] = []
+
+    def failing():
+        for f in frames[:3]:
+            taken.append(f.index)
+            yield f
+        raise ValueError("frame 3: broken depth PNG")
+
+    with pytest.raises(ValueError, match="broken depth PNG"):
+        fuse_frames(failing(), voxel_size=0.05, depth_trunc=4.0)
+    assert taken == [0, 1, 2]
