@@ -32,25 +32,25 @@ DEFAULT_DATA = Path("/work/shared/data/7scenes-redkitchen")
 VOXEL, DEPTH_TRUNC = 0.01, 4.0
 
 
-def time_ovsg(data: Path, positions: list[int]) -> tuple[float, int]:
-    """Seconds and points of the pipeline's mapping of ``positions`` (imports whichever ovsg is on
-    sys.path: this checkout's, or the baseline's in its subprocess)."""
+def time_ovsg(data: Path, positions: list[int]) -> tuple[float, float, int]:
+    """Wall and CPU seconds and points of the pipeline's mapping of ``positions`` (imports whichever
+    ovsg is on sys.path: this checkout's, or the baseline's in its subprocess)."""
     from ovsg.common.schemas import SceneParams
     from ovsg.core import stages
     from ovsg.core.datasets import open_dataset
 
     dataset = open_dataset(data)
     params = SceneParams(voxel_size=VOXEL, depth_trunc=DEPTH_TRUNC)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     cloud = stages.fuse(dataset, stages.FramePlan(positions, len(dataset)), params)
-    return time.perf_counter() - start, len(cloud.points)
+    return time.perf_counter() - start, time.process_time() - cpu, len(cloud.points)
 
 
-def time_open3d(data: Path, positions: list[int]) -> tuple[float, int]:
+def time_open3d(data: Path, positions: list[int]) -> tuple[float, float, int]:
     import open3d as o3d
 
     k = np.loadtxt(data / "camera-intrinsics.txt")
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     intrinsic = o3d.camera.PinholeCameraIntrinsic(640, 480, k[0, 0], k[1, 1], k[0, 2], k[1, 2])
     fused = o3d.geometry.PointCloud()
     for i in positions:
@@ -67,15 +67,15 @@ def time_open3d(data: Path, positions: list[int]) -> tuple[float, int]:
         extrinsic = np.linalg.inv(world_t_camera)
         fused += o3d.geometry.PointCloud.create_from_rgbd_image(rgbd, intrinsic, extrinsic)
     cloud = fused.voxel_down_sample(VOXEL)
-    return time.perf_counter() - start, len(cloud.points)
+    return time.perf_counter() - start, time.process_time() - cpu, len(cloud.points)
 
 
-def time_baseline(repo: Path, data: Path, positions: list[int]) -> tuple[float, int]:
+def time_baseline(repo: Path, data: Path, positions: list[int]) -> tuple[float, float, int]:
     """``time_ovsg`` with ``repo``'s ovsg, in a fresh process (warmed up there first)."""
     env = dict(os.environ, PYTHONPATH=str(repo / "services"))
     cmd = [sys.executable, __file__, "--data", str(data), "--child", ",".join(map(str, positions))]
     out = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True).stdout.split()
-    return float(out[-2]), int(out[-1])
+    return float(out[-3]), float(out[-2]), int(out[-1])
 
 
 def main() -> None:
@@ -105,6 +105,7 @@ def main() -> None:
     if args.baseline:
         paths[f"baseline {args.baseline}"] = lambda: time_baseline(args.baseline, args.data, positions)
     seconds: dict[str, list[float]] = {name: [] for name in paths}
+    cpu_seconds: dict[str, list[float]] = {name: [] for name in paths}
     per_100 = 100 / len(positions)
     print(
         f"{len(positions)} redkitchen frames (every {args.step}th), {VOXEL * 100:.0f} cm voxel; "
@@ -112,13 +113,21 @@ def main() -> None:
     )
     for r in range(args.rounds):
         for name, run in paths.items():
-            s, n = run()
+            s, cpu, n = run()
             seconds[name].append(s * per_100)
-            print(f"  round {r + 1} {name:10}: {s * per_100:6.2f} s ({n:,} points)", flush=True)
+            cpu_seconds[name].append(cpu * per_100)
+            print(
+                f"  round {r + 1} {name:10}: {s * per_100:6.2f} s, CPU {cpu * per_100:6.2f} s ({n:,} points)",
+                flush=True,
+            )
     median = {name: statistics.median(v) for name, v in seconds.items()}
+    cpu_median = {name: statistics.median(v) for name, v in cpu_seconds.items()}
     for name, m in median.items():
         ratio = "" if name == "ovsg" else f"; {m / median['ovsg']:.2f}x ovsg's time"
-        print(f"{name:10} median {m:6.2f} s per 100 frames{ratio}")
+        print(
+            f"{name:10} median {m:6.2f} s per 100 frames (CPU {cpu_median[name]:.2f} s: all threads, "
+            f"less sensitive to a loaded machine){ratio}"
+        )
     print(f"target: ovsg <= 8.3 s per 100 frames: {'met' if median['ovsg'] <= 8.3 else 'NOT met'}")
 
 
