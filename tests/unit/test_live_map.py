@@ -79,6 +79,26 @@ def test_the_frame_kernel_sums_as_the_numpy_reduction_does() -> None:
     np.testing.assert_array_equal(got.sums[:, 6:], counts[:, None] * CAMERA)  # camera per voxel
 
 
+def test_the_frame_kernel_regrows_its_table_when_voxels_are_as_many_as_pixels() -> None:
+    """Voxels far finer than the pixel spacing: each pixel its own voxel but a few, so the
+    per-frame table (one slot per pixel) fills past 3/4 and is rebuilt mid-frame."""
+    from ovsg.core.fusion import _pack
+
+    rng = np.random.default_rng(9)
+    world = rng.uniform(-1, 1, (30000, 3))
+    world[::50] = world[1::50]  # a few pixels share a voxel
+    rgb = rng.integers(0, 255, (30000, 3)).astype(np.uint8)
+    got = VoxelAccumulator(1e-4, 0.1).reduce(world, rgb, CAMERA)
+    keys, sums, counts = _reduce_by_key(
+        _pack(np.floor(world / 1e-4)),
+        np.concatenate([world, rgb.astype(np.float64)], axis=1),
+        np.ones(30000, np.int64),
+    )
+    assert len(keys) > 0.75 * 32768  # past the table's 3/4 mark
+    assert np.array_equal(got.keys, keys) and np.array_equal(got.counts, counts)
+    assert np.array_equal(got.sums[:, :6], sums)
+
+
 def test_the_grid_adds_frames_as_the_numpy_reduction_does() -> None:
     """The hash grid against sorting every frame's voxel rows together (frames in order), bit for
     bit, through several growths of the table and across frames that share voxels."""

@@ -25,26 +25,87 @@ def _slot(key: np.int64, shift: np.uint64) -> np.int64:
 
 
 @nb.njit(cache=True, nogil=True)
+def grid_table(grid_keys: np.ndarray, log2: int) -> tuple[np.ndarray, np.ndarray]:
+    """A hash table of 2**log2 slots over ``grid_keys`` (unique): key and grid row per slot."""
+    table_keys = np.full(1 << log2, _EMPTY, np.int64)
+    table_row = np.empty(1 << log2, np.int32)  # grid rows: far below 2**31 voxels
+    mask = (1 << log2) - 1
+    shift = np.uint64(64 - log2)
+    for r in range(len(grid_keys)):
+        s = _slot(grid_keys[r], shift)
+        while table_keys[s] != _EMPTY:
+            s = (s + 1) & mask
+        table_keys[s] = grid_keys[r]
+        table_row[s] = r
+    return table_keys, table_row
+
+
+@nb.njit(cache=True, nogil=True)
 def reduce_frame(
     world: np.ndarray, rgb: np.ndarray, voxel_size: float, bits: int, offset: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The frame's voxels: sorted unique packed keys of ``floor(world / voxel_size)``, the sums of
     x y z r g b of their pixels (added in pixel order) and their pixel counts."""
     n = world.shape[0]
+    # As many slots as pixels: a frame has ~4x fewer voxels, so the table stays ~1/4 full (2n
+    # slots were 1.7x slower: page faults of the fresh allocation, cache misses). A frame of
+    # mostly distinct voxels regrows it at 3/4 full.
     log2 = 4
-    while (1 << log2) < 2 * n:
+    while (1 << log2) < n:
         log2 += 1
+    voxel_keys = np.empty(n, np.int64)
+    sums = np.empty((n, 6), np.float64)  # rows zeroed as their voxel appears
+    counts = np.empty(n, np.int64)
+    table_keys, table_voxel = grid_table(voxel_keys[:0], log2)
+    p, m = 0, 0
+    while True:
+        p, m = _reduce_pixels(
+            world,
+            rgb,
+            voxel_size,
+            bits,
+            offset,
+            table_keys,
+            table_voxel,
+            log2,
+            p,
+            m,
+            voxel_keys,
+            sums,
+            counts,
+        )
+        if p == n:
+            break
+        log2 += 1
+        table_keys, table_voxel = grid_table(voxel_keys[:m], log2)
+    order = np.argsort(voxel_keys[:m])
+    return voxel_keys[:m][order], sums[:m][order], counts[:m][order]
+
+
+@nb.njit(cache=True, nogil=True)
+def _reduce_pixels(
+    world: np.ndarray,
+    rgb: np.ndarray,
+    voxel_size: float,
+    bits: int,
+    offset: int,
+    table_keys: np.ndarray,
+    table_voxel: np.ndarray,
+    log2: int,
+    p: int,
+    m: int,
+    voxel_keys: np.ndarray,
+    sums: np.ndarray,
+    counts: np.ndarray,
+) -> tuple[int, int]:
+    """``reduce_frame``'s loop from pixel p with m voxels so far, until the last pixel or the table
+    is 3/4 full; returns (next pixel, voxels). Its own function: numba keeps the arrays in
+    registers only where the loop never rebinds them."""
     shift = np.uint64(64 - log2)
     mask = (1 << log2) - 1
-    table_keys = np.full(1 << log2, _EMPTY, np.int64)
-    table_voxel = np.empty(1 << log2, np.int32)
-    voxel_keys = np.empty(n, np.int64)
-    # Rows are zeroed as their voxel appears: a frame has ~4x fewer voxels than pixels.
-    sums = np.empty((n, 6), np.float64)
-    counts = np.empty(n, np.int64)
-    m = 0
+    full = 3 * (1 << log2) // 4
     last_key, last_voxel = np.int64(_EMPTY), np.int64(-1)
-    for p in range(n):
+    while p < len(world) and m < full:
         key = np.int64(0)
         for c in range(3):
             key = (key << bits) | (np.int64(np.floor(world[p, c] / voxel_size)) + offset)
@@ -67,8 +128,8 @@ def reduce_frame(
             sums[v, c] += world[p, c]
             sums[v, 3 + c] += np.float64(rgb[p, c])
         counts[v] += 1
-    order = np.argsort(voxel_keys[:m])
-    return voxel_keys[:m][order], sums[:m][order], counts[:m][order]
+        p += 1
+    return p, m
 
 
 @nb.njit(cache=True, nogil=True)
@@ -104,22 +165,6 @@ def grid_insert(
             grid_sums[r, c] += sums[j, c]
         grid_counts[r] += counts[j]
     return n_rows
-
-
-@nb.njit(cache=True, nogil=True)
-def grid_table(grid_keys: np.ndarray, log2: int) -> tuple[np.ndarray, np.ndarray]:
-    """A hash table of 2**log2 slots over ``grid_keys`` (unique): key and grid row per slot."""
-    table_keys = np.full(1 << log2, _EMPTY, np.int64)
-    table_row = np.empty(1 << log2, np.int64)
-    mask = (1 << log2) - 1
-    shift = np.uint64(64 - log2)
-    for r in range(len(grid_keys)):
-        s = _slot(grid_keys[r], shift)
-        while table_keys[s] != _EMPTY:
-            s = (s + 1) & mask
-        table_keys[s] = grid_keys[r]
-        table_row[s] = r
-    return table_keys, table_row
 
 
 @nb.njit(cache=True, nogil=True)
