@@ -77,6 +77,10 @@ def test_the_frame_kernel_sums_as_the_numpy_reduction_does() -> None:
     assert np.array_equal(got.keys, keys) and np.array_equal(got.counts, counts)
     assert np.array_equal(got.sums[:, :6], sums)
     np.testing.assert_array_equal(got.sums[:, 6:], counts[:, None] * CAMERA)  # camera per voxel
+    centres = sums[:, :3] / counts[:, None]
+    assert np.array_equal(got.block_keys, np.unique(_pack(np.floor(centres / 0.1))))
+    empty = VoxelAccumulator(0.05, 0.1).reduce(np.zeros((0, 3)), np.zeros((0, 3), np.uint8), CAMERA)
+    assert len(empty.keys) == len(empty.block_keys) == 0 and empty.sums.shape == (0, 9)
 
 
 def test_the_frame_kernel_regrows_its_table_when_voxels_are_as_many_as_pixels() -> None:

@@ -42,10 +42,11 @@ def grid_table(grid_keys: np.ndarray, log2: int) -> tuple[np.ndarray, np.ndarray
 
 @nb.njit(cache=True, nogil=True)
 def reduce_frame(
-    world: np.ndarray, rgb: np.ndarray, voxel_size: float, bits: int, offset: int
+    world: np.ndarray, rgb: np.ndarray, camera: np.ndarray, voxel_size: float, bits: int, offset: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The frame's voxels: sorted unique packed keys of ``floor(world / voxel_size)``, the sums of
-    x y z r g b of their pixels (added in pixel order) and their pixel counts."""
+    x y z r g b of their pixels (added in pixel order) and ``camera`` times their pixel count, and
+    their pixel counts."""
     n = world.shape[0]
     # As many slots as pixels: a frame has ~4x fewer voxels, so the table stays ~1/4 full (2n
     # slots were 1.7x slower: page faults of the fresh allocation, cache misses). A frame of
@@ -79,7 +80,33 @@ def reduce_frame(
         log2 += 1
         table_keys, table_voxel = grid_table(voxel_keys[:m], log2)
     order = np.argsort(voxel_keys[:m])
-    return voxel_keys[:m][order], sums[:m][order], counts[:m][order]
+    out = np.empty((m, 9), np.float64)
+    for j in range(m):
+        v = order[j]
+        out[j, :6] = sums[v]
+        for c in range(3):  # the camera once per voxel (weighted by its pixels), not per pixel
+            out[j, 6 + c] = np.float64(counts[v]) * camera[c]
+    return voxel_keys[:m][order], out, counts[:m][order]
+
+
+@nb.njit(cache=True, nogil=True)
+def frame_blocks(
+    sums: np.ndarray, counts: np.ndarray, block_size: float, bits: int, offset: int
+) -> np.ndarray:
+    """Sorted unique packed keys of the blocks the frame's voxel centres fall in (cheaper than
+    from every pixel). Voxels come in key order, so neighbours mostly repeat the last block."""
+    candidates = np.empty(len(counts), np.int64)
+    n, last = 0, np.int64(_EMPTY)
+    for j in range(len(counts)):
+        key = np.int64(0)
+        for c in range(3):
+            centre = sums[j, c] / np.float64(counts[j])
+            key = (key << bits) | (np.int64(np.floor(centre / block_size)) + offset)
+        if key != last:
+            candidates[n] = key
+            n += 1
+            last = key
+    return np.unique(candidates[:n])
 
 
 @nb.njit(cache=True, nogil=True)

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._fuse_reduce import backproject_pixels, grid_insert, grid_table, reduce_frame
+from ._fuse_reduce import backproject_pixels, frame_blocks, grid_insert, grid_table, reduce_frame
 from .datasets.base import Frame
 
 ProgressFn = Callable[[float], None]
@@ -111,13 +111,15 @@ class VoxelAccumulator:
     def reduce(self, world: np.ndarray, rgb: np.ndarray, camera_position: np.ndarray) -> ReducedFrame:
         """The costly part of ``add``, independent of the grid (threads may run it ahead)."""
         keys, sums, counts = reduce_frame(
-            np.ascontiguousarray(world), np.ascontiguousarray(rgb), float(self.voxel_size), _BITS, _OFFSET
+            np.ascontiguousarray(world),
+            np.ascontiguousarray(rgb),
+            np.ascontiguousarray(camera_position, dtype=np.float64),
+            float(self.voxel_size),
+            _BITS,
+            _OFFSET,
         )
-        # The camera position once per voxel of the frame (weighted by its pixels), not per pixel.
-        sums = np.concatenate([sums, counts[:, None] * camera_position], axis=1)
-        # Blocks this frame touched, from its voxel centres (cheaper than from every pixel).
-        centres = sums[:, :3] / counts[:, None]
-        return ReducedFrame(keys, sums, counts, np.unique(_pack(np.floor(centres / self.block_size))))
+        blocks = frame_blocks(sums, counts, float(self.block_size), _BITS, _OFFSET)
+        return ReducedFrame(keys, sums, counts, blocks)
 
     def add_reduced(self, position: int, frame: ReducedFrame) -> None:
         bkeys = frame.block_keys
