@@ -155,10 +155,10 @@ def warm_up() -> None:
     grid = np.stack(np.meshgrid(np.arange(8), np.arange(8), np.arange(2)), -1).reshape(-1, 3)
     segment_points(grid.astype(np.float32), knn=10, min_size=1)
     segment_convex(grid.astype(np.float32), knn=10, min_size=1)
-    from .fusion import VoxelAccumulator  # fusion's per-frame kernel too (images warm up here)
+    from .fusion import VoxelAccumulator  # fusion's kernels too (images warm up here)
 
-    VoxelAccumulator(0.5, 1.0).reduce(
-        grid.astype(np.float64), np.zeros((len(grid), 3), np.uint8), np.zeros(3)
+    VoxelAccumulator(0.5, 1.0).add(
+        0, grid.astype(np.float64), np.zeros((len(grid), 3), np.uint8), np.zeros(3)
     )
 
 
