@@ -215,7 +215,7 @@ class VoxelAccumulator:
 
 def _read_ahead(frames: Iterable[Frame], depth: int = 2) -> Iterator[Frame]:
     """``frames``, the next ``depth`` of them decoded on a thread while this one is fused: the
-    image decoders and fusion's kernels release the GIL, so decoding (~20 ms of a 640x480 frame)
+    image decoders and fusion's kernels release the GIL, so decoding (~7-10 ms of a 640x480 frame)
     overlaps fusing. Errors of the source come out where its frame would have."""
     source = iter(frames)
     with ThreadPoolExecutor(1, thread_name_prefix="fusion-read-ahead") as pool:
