@@ -9,8 +9,8 @@ read from disk in every round (PNG/JPEG decode included).
 - open3d: per frame ``o3d.io.read_image`` (colour, depth), ``create_rgbd_image_from_color_and_depth``,
   ``PointCloud.create_from_rgbd_image``, concatenated, then one ``voxel_down_sample`` (as
   bench/fuse_redkitchen.py fuses the segmentation cloud, with colour).
-- with ``--baseline REPO``: ovsg's mapping as another checkout has it (e.g. a worktree of main
-  before this change), in a subprocess of the same round.
+- with ``--baseline REPO``: ovsg's mapping as another checkout has it, in a subprocess of the same
+  round (e.g. main before the hash-table fusion: ``git archive 319b35f services | tar -x -C REPO``).
 Rounds alternate the paths after one warm-up (compiled kernels loaded); prints each path's seconds
 per 100 frames, the median over rounds and the ratios.
 """
