@@ -52,6 +52,12 @@ def test_a_first_map_numbers_its_objects_from_zero() -> None:
     assert ids.tolist() == [0, 1, 2] and next_id == 3
 
 
+def _pack(ijk: np.ndarray) -> np.ndarray:
+    """The voxel key as fusion's kernels pack it, in numpy: 21 bits per axis, offset by 2**20."""
+    ijk = ijk.astype(np.int64) + (1 << 20)
+    return (ijk[:, 0] << 42) | (ijk[:, 1] << 21) | ijk[:, 2]
+
+
 def _reduce_by_key(keys: np.ndarray, sums: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, ...]:
     """The plain numpy reference: rows sharing a key summed in their order (``np.add.at`` is
     unbuffered, in index order); keys come back sorted and unique."""
@@ -64,8 +70,6 @@ def _reduce_by_key(keys: np.ndarray, sums: np.ndarray, counts: np.ndarray) -> tu
 
 def test_the_frame_kernel_sums_as_the_numpy_reduction_does() -> None:
     """Bit for bit: both add a voxel's pixels in pixel order."""
-    from ovsg.core.fusion import _pack
-
     rng = np.random.default_rng(5)
     world, rgb = rng.uniform(-1, 1, (50000, 3)), rng.integers(0, 255, (50000, 3)).astype(np.uint8)
     got = VoxelAccumulator(0.05, 0.1).reduce(world, rgb, CAMERA)
@@ -86,8 +90,6 @@ def test_the_frame_kernel_sums_as_the_numpy_reduction_does() -> None:
 def test_the_frame_kernel_regrows_its_table_when_voxels_are_as_many_as_pixels() -> None:
     """Voxels far finer than the pixel spacing: each pixel its own voxel but a few, so the
     per-frame table (one slot per pixel) fills past 3/4 and is rebuilt mid-frame."""
-    from ovsg.core.fusion import _pack
-
     rng = np.random.default_rng(9)
     world = rng.uniform(-1, 1, (30000, 3))
     world[::50] = world[1::50]  # a few pixels share a voxel
@@ -149,3 +151,27 @@ def test_the_backprojection_kernel_is_the_numpy_formula() -> None:
     vc = np.clip(np.rint(y / z * 118 + 48).astype(np.int64), 0, 95)
     np.testing.assert_allclose(world, expected, rtol=0, atol=1e-12)
     assert np.array_equal(rgb, color[vc, uc])
+
+
+def test_the_cloud_kernel_is_the_numpy_formula() -> None:
+    """Voxel means, rounded colours, view directions and point blocks, bit for bit as numpy has
+    them; a camera at the point itself (zero direction) and colours on .5 and out of range too."""
+    from ovsg.core._fuse_reduce import voxel_means
+    from ovsg.core.fusion import _BITS, _OFFSET
+
+    rng = np.random.default_rng(13)
+    counts = rng.integers(1, 40, 5000)
+    sums = rng.uniform(-3, 3, (5000, 9)) * counts[:, None]
+    sums[:, 3:6] = rng.uniform(-20, 280, (5000, 3)) * counts[:, None]
+    sums[0, 3:6] = [2.5, 3.5, 254.5]
+    sums[0, :3], sums[0, 6:], counts[0] = [1.0, 2.0, 3.0], [1.0, 2.0, 3.0], 1
+    points, colors, view_dirs, blocks = voxel_means(sums, counts, 0.1, _BITS, _OFFSET)
+
+    mean = sums / counts[:, None]
+    towards = mean[:, 6:] - mean[:, :3]
+    expected_dirs = towards / np.maximum(np.linalg.norm(towards, axis=1, keepdims=True), 1e-12)
+    assert np.array_equal(points, mean[:, :3].astype(np.float32))
+    assert np.array_equal(colors, np.clip(np.rint(mean[:, 3:6]), 0, 255).astype(np.uint8))
+    assert colors[0].tolist() == [2, 4, 254]
+    assert np.array_equal(view_dirs, expected_dirs.astype(np.float32)) and not view_dirs[0].any()
+    assert np.array_equal(blocks, _pack(np.floor(points.astype(np.float64) / 0.1)))

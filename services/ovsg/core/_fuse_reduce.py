@@ -195,6 +195,37 @@ def grid_insert(
 
 
 @nb.njit(cache=True, nogil=True)
+def voxel_means(
+    sums: np.ndarray, counts: np.ndarray, block_size: float, bits: int, offset: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per voxel row: the mean point (float32), the mean colour rounded (uint8), the unit direction
+    from the point towards the mean camera (float32) and the packed key of the block the float32
+    point falls in; numpy's formulas in one pass (no (N, 9) temporaries), the same bits."""
+    n = len(counts)
+    points = np.empty((n, 3), np.float32)
+    colors = np.empty((n, 3), np.uint8)
+    view_dirs = np.empty((n, 3), np.float32)
+    blocks = np.empty(n, np.int64)
+    towards = np.empty(3, np.float64)
+    for r in range(n):
+        count = np.float64(max(counts[r], 1))
+        norm2 = 0.0
+        key = np.int64(0)
+        for c in range(3):
+            point = sums[r, c] / count
+            points[r, c] = np.float32(point)
+            colors[r, c] = np.uint8(min(max(np.rint(sums[r, 3 + c] / count), 0.0), 255.0))
+            towards[c] = sums[r, 6 + c] / count - point
+            norm2 += towards[c] * towards[c]
+            key = (key << bits) | (np.int64(np.floor(np.float64(points[r, c]) / block_size)) + offset)
+        norm = max(np.sqrt(norm2), 1e-12)
+        for c in range(3):
+            view_dirs[r, c] = np.float32(towards[c] / norm)
+        blocks[r] = key
+    return points, colors, view_dirs, blocks
+
+
+@nb.njit(cache=True, nogil=True)
 def backproject_pixels(
     depth: np.ndarray, depth_trunc: float, K: np.ndarray, pose: np.ndarray, color: np.ndarray, Kc: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:

@@ -17,19 +17,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._fuse_reduce import backproject_pixels, frame_blocks, grid_insert, grid_table, reduce_frame
+from ._fuse_reduce import (
+    backproject_pixels,
+    frame_blocks,
+    grid_insert,
+    grid_table,
+    reduce_frame,
+    voxel_means,
+)
 from .datasets.base import Frame
 
 ProgressFn = Callable[[float], None]
 
-# Voxel coordinates are packed into one int64 key: 21 bits per axis, offset to be non-negative.
+# Voxel and block coordinates are packed into one int64 key by the kernels: 21 bits per axis
+# ((i << 42) | (j << 21) | k), each offset by 2**20 to be non-negative.
 _BITS = 21
 _OFFSET = 1 << (_BITS - 1)
-
-
-def _pack(ijk: np.ndarray) -> np.ndarray:
-    ijk = ijk.astype(np.int64) + _OFFSET
-    return (ijk[:, 0] << (2 * _BITS)) | (ijk[:, 1] << _BITS) | ijk[:, 2]
 
 
 @dataclass
@@ -180,12 +183,9 @@ class VoxelAccumulator:
         return self._cloud(sums, counts, frame_ids), keys
 
     def _cloud(self, sums: np.ndarray, counts: np.ndarray, frame_ids: list[int]) -> FusedCloud:
-        n = np.maximum(counts, 1)[:, None]
-        mean = sums / n
-        points = mean[:, :3].astype(np.float32)
-        colors = np.clip(np.rint(mean[:, 3:6]), 0, 255).astype(np.uint8)
-        towards = mean[:, 6:] - mean[:, :3]
-        view_dirs = towards / np.maximum(np.linalg.norm(towards, axis=1, keepdims=True), 1e-12)
+        points, colors, view_dirs, point_blocks = voxel_means(
+            sums, counts, float(self.block_size), _BITS, _OFFSET
+        )
 
         pairs = (
             np.unique(np.concatenate(self._block_pairs), axis=0)
@@ -196,7 +196,6 @@ class VoxelAccumulator:
         order = np.argsort(pair_block, kind="stable")
         indptr = np.zeros(len(block_keys) + 1, dtype=np.int64)
         np.cumsum(np.bincount(pair_block, minlength=len(block_keys)), out=indptr[1:])
-        point_blocks = _pack(np.floor(points.astype(np.float64) / self.block_size))
         block_of_point = np.searchsorted(block_keys, point_blocks)
         # A voxel mean can sit across a block border from all its observations only by rounding;
         # clamp so the lookup stays valid (the depth test decides visibility anyway).
@@ -209,7 +208,7 @@ class VoxelAccumulator:
             block_of_point=block_of_point,
             block_frames_indptr=indptr,
             block_frames=pairs[order, 1].astype(np.int32),
-            view_dirs=view_dirs.astype(np.float32),
+            view_dirs=view_dirs,
         )
 
 
