@@ -1,4 +1,5 @@
-"""Fusion's numba kernels: back-projection, the per-frame voxel reduction and the running grid.
+"""Fusion's numba kernels: back-projection, the per-frame voxel reduction (with the frame's
+provenance blocks), the running grid, and the cloud read from it.
 
 Both reductions are hash tables (open addressing on the packed voxel key) rather than sorts: numpy's
 version argsorted every frame's ~300k packed keys and then re-sorted the whole grid with its
