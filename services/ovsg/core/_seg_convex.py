@@ -29,6 +29,14 @@ def orient(normals, view_dirs):
 
 
 @nb.njit(**_JIT)
+def colour_apart(chroma, p, q, tol):
+    """Whether points p and q differ in chromaticity (see segmentation._chromaticity) by more than
+    tol (L1): a yellow ball and the grey table under it, however smoothly their normals join."""
+    d = abs(chroma[p, 0] - chroma[q, 0]) + abs(chroma[p, 1] - chroma[q, 1]) + abs(chroma[p, 2] - chroma[q, 2])
+    return d > tol
+
+
+@nb.njit(**_JIT)
 def boundary_edges(nbr, m, labels, n_labels, mergeable, xyz, normals):
     """Every kNN edge p -> q (q among p's first m) between two mergeable patches: (pair key,
     convexity).
@@ -64,9 +72,24 @@ def boundary_edges(nbr, m, labels, n_labels, mergeable, xyz, normals):
 
 
 @nb.njit(**_JIT)
-def absorb(nbr, m, labels, xyz, normals, max_gap, concave_tolerance, planes, plane_tol, planes_only, rounds):
+def absorb(
+    nbr,
+    m,
+    labels,
+    xyz,
+    normals,
+    chroma,
+    max_gap,
+    concave_tolerance,
+    colour_tol,
+    planes,
+    plane_tol,
+    planes_only,
+    rounds,
+):
     """Give each unlabelled point (-1) the most common label among its first m neighbours within
-    max_gap over an edge that is not concave (convexity >= -concave_tolerance, see boundary_edges),
+    max_gap over an edge that is not concave (convexity >= -concave_tolerance, see boundary_edges)
+    and joins points of like colour (see colour_apart),
     repeatedly (a round reads the labels of the one before), so that fragments and stray points join
     the segment they lie against. A segment with a plane (planes[s] = unit normal,
     offset; NaN for none: the floor and walls) takes only points within plane_tol of it, so that it
@@ -109,7 +132,7 @@ def absorb(nbr, m, labels, xyz, normals, max_gap, concave_tolerance, planes, pla
                     + (normals[p, 1] - normals[q, 1]) * dy
                     + (normals[p, 2] - normals[q, 2]) * dz
                 )
-                if bend < -concave_tolerance * np.sqrt(d2):
+                if bend < -concave_tolerance * np.sqrt(d2) or colour_apart(chroma, p, q, colour_tol):
                     continue
                 plane = planes[label]
                 if np.isnan(plane[0]):
@@ -158,9 +181,10 @@ def _root(parent, i):
 
 
 @nb.njit(**_JIT)
-def unlabelled_parts(nbr, m, labels, xyz, normals, max_gap, concave_tolerance):
+def unlabelled_parts(nbr, m, labels, xyz, normals, chroma, max_gap, concave_tolerance, colour_tol):
     """Connected parts of the unlabelled points (-1) over their first m neighbours within max_gap,
-    along edges that are not concave (union-find). Returns a part root per point (-1 if labelled)."""
+    along edges that are not concave and join points of like colour (union-find). Returns a part
+    root per point (-1 if labelled)."""
     n = nbr.shape[0]
     parent = np.arange(n, dtype=np.int32)
     gap2 = max_gap * max_gap
@@ -180,7 +204,7 @@ def unlabelled_parts(nbr, m, labels, xyz, normals, max_gap, concave_tolerance):
                 + (normals[p, 1] - normals[q, 1]) * dy
                 + (normals[p, 2] - normals[q, 2]) * dz
             )
-            if bend < -concave_tolerance * np.sqrt(d2):
+            if bend < -concave_tolerance * np.sqrt(d2) or colour_apart(chroma, p, q, colour_tol):
                 continue
             a, b = _root(parent, p), _root(parent, q)
             if a != b:
@@ -193,7 +217,9 @@ def unlabelled_parts(nbr, m, labels, xyz, normals, max_gap, concave_tolerance):
 
 
 @nb.njit(**_JIT)
-def grow_patches(nbr, normals, curvature, seed_order, cos_step, curvature_threshold, cos_seed):
+def grow_patches(
+    nbr, normals, curvature, seed_order, cos_step, curvature_threshold, cos_seed, chroma, colour_tol
+):
     """Region growing as _seg_growing.grow_regions, on oriented normals: q joins p's patch when
     n_p . n_q >= cos_step (signed, unlike the paper's |n_p . n_q|: the two faces of a thin board
     differ) and n_seed . n_q >= cos_seed, so that a patch can follow a gently curved surface but not
@@ -223,6 +249,8 @@ def grow_patches(nbr, normals, curvature, seed_order, cos_step, curvature_thresh
                     continue
                 qx, qy, qz = normals[q, 0], normals[q, 1], normals[q, 2]
                 if px * qx + py * qy + pz * qz < cos_step or sx * qx + sy * qy + sz * qz < cos_seed:
+                    continue
+                if colour_apart(chroma, p, q, colour_tol):
                     continue
                 labels[q] = n_patches
                 size += 1

@@ -236,10 +236,16 @@ def _merge_convex(
     concave_share: float,
     min_edges: int,
     smaller_at_most: int | None = None,
+    chroma: np.ndarray | None = None,
+    colour_tolerance: float = np.inf,
+    brightness: np.ndarray | None = None,
+    brightness_ratio: float = np.inf,
 ) -> np.ndarray:
     """labels (>= 0, or -1: none) with adjacent mergeable regions joined where at most concave_share
     of the >= min_edges kNN edges between them are concave (connected components); with
-    smaller_at_most, only regions of at most that many points join, each its best neighbour."""
+    smaller_at_most, only regions of at most that many points join, each its best neighbour; with
+    chroma, only regions whose mean chromaticity is within colour_tolerance (L1), and with
+    brightness (r + g + b per point), whose mean brightness is within brightness_ratio."""
     n_labels = int(labels.max()) + 2  # the last stands for -1
     labels = np.where(labels < 0, n_labels - 1, labels).astype(np.int32)
     mergeable = np.append(mergeable, False)
@@ -247,6 +253,17 @@ def _merge_convex(
     pairs, inverse, n_edges = np.unique(keys, return_inverse=True, return_counts=True)
     n_concave = np.bincount(inverse, weights=convexity < -concave_tolerance, minlength=len(pairs))
     merge = (n_edges >= min_edges) & (n_concave <= concave_share * n_edges)
+    if chroma is not None:
+        mean = np.stack([np.bincount(labels, chroma[:, a], n_labels) for a in range(3)], 1)
+        mean /= np.bincount(labels, minlength=n_labels).clip(min=1)[:, None]
+        a, b = pairs // n_labels, pairs % n_labels
+        merge &= np.abs(mean[a] - mean[b]).sum(axis=1) <= colour_tolerance
+        if brightness is not None:
+            light = np.bincount(labels, brightness, n_labels) / np.bincount(labels, minlength=n_labels).clip(
+                min=1
+            )
+            ratio = np.maximum(light[a], light[b]) / np.maximum(np.minimum(light[a], light[b]), 1.0)
+            merge &= ratio <= brightness_ratio
     first, second = pairs[merge] // n_labels, pairs[merge] % n_labels
     if smaller_at_most is not None:
         # Each fragment joins its one best neighbour (most shared edges), so that a chain of
@@ -275,14 +292,19 @@ def _leftover_segments(
     labels: np.ndarray,
     xyz: np.ndarray,
     normals: np.ndarray,
+    chroma: np.ndarray,
     gap: float,
     concave_tolerance: float,
+    colour_tolerance: float,
     min_size: int,
     max_size: float = np.inf,
 ) -> np.ndarray:
     """labels with each connected part of min_size to max_size unlabelled points (kNN edges within
-    gap that are not concave beyond concave_tolerance) as a new segment."""
-    part = _seg_convex.unlabelled_parts(nbr, m, labels, xyz, normals, gap, concave_tolerance)
+    gap that are not concave beyond concave_tolerance, between colours within colour_tolerance) as
+    a new segment."""
+    part = _seg_convex.unlabelled_parts(
+        nbr, m, labels, xyz, normals, chroma, gap, concave_tolerance, colour_tolerance
+    )
     left = part >= 0
     sizes = np.bincount(part[left], minlength=len(labels))[part.clip(min=0)]
     grown = left & (sizes >= min_size) & (sizes <= max_size)
@@ -304,9 +326,19 @@ def _on_structure(
     return out & (labels >= 0) & ~np.isin(labels, structure)
 
 
+def _chromaticity(colors: np.ndarray | None, n: int) -> np.ndarray:
+    """(N, 3) float32 chromaticity rgb / (r + g + b + 30): brightness (shading) divides out, the 30
+    keeps dark, noisy colours close together; zeros (all alike) without colours."""
+    if colors is None:
+        return np.zeros((n, 3), dtype=np.float32)
+    rgb = np.asarray(colors, dtype=np.float32)
+    return np.ascontiguousarray(rgb / (rgb.sum(axis=1, keepdims=True) + 30.0))
+
+
 def segment_convex(
     points: np.ndarray,
     view_dirs: np.ndarray | None = None,
+    colors: np.ndarray | None = None,
     knn: int = 60,
     patch_angle_rad: float = 0.2,
     seed_angle_rad: float = 0.6,
@@ -320,16 +352,25 @@ def segment_convex(
     absorb_rounds: int = 2,
     fragment_points: int = 100,
     object_extent: float = 1.0,
+    colour_tolerance: float = 0.1,
+    part_points: int = 2000,
+    part_colour_tolerance: float = 0.05,
+    part_brightness_ratio: float = 1.4,
+    part_concave_share: float = 0.6,
     min_size: int = 50,
     threads: int | None = None,
 ) -> Segmentation:
-    """Segment an (N, 3) cloud into whole objects: noise-tolerant patches merged across convex edges.
+    """Segment an (N, 3) cloud into whole objects: noise-tolerant patches merged across convex edges,
+    then the parts of an object (legs, a chair's back, the halves of a ball) joined by colour.
 
+    Colour (``colors``, (N, 3) uint8; None: all alike) is compared as chromaticity, rgb / (r + g +
+    b + 30), L1 distance: shading divides out. Two points are "of like colour" within
+    colour_tolerance.
     1. k-NN normals and curvature (as segment_points), oriented towards ``view_dirs`` (per point, the
        direction it was seen from; None: towards the cloud's centroid).
-    2. Patches: region growing over edges whose oriented normals differ by <= patch_angle_rad, a
-       point staying within seed_angle_rad of its patch's seed; points above patch_curvature join
-       but do not expand (so patches stop at creases).
+    2. Patches: region growing over edges whose oriented normals differ by <= patch_angle_rad and
+       whose points are of like colour, a point staying within seed_angle_rad of its patch's seed;
+       points above patch_curvature join but do not expand (so patches stop at creases).
     3. Adjacent patches of >= patch_points each, sharing >= min_edges kNN edges of which at most
        concave_share are concave (LCCP's test on the edge's two points, concave below
        -concave_tolerance), are merged (connected components). Concave creases (an object standing
@@ -337,16 +378,22 @@ def segment_convex(
     4. Floor and walls (merged segments that are planar: standard deviation < structure_thickness
        across, >= structure_extent metres along both in-plane axes) take the unassigned points
        within structure_thickness of their plane, and those of other segments there that face like
-       them (floor a patch ran onto round a soft edge), in 4 x absorb_rounds rounds. The other
-       segments grow by absorb_rounds rounds into the unassigned points next to them (a point
-       takes the most common label among its 12 nearest neighbours within 3x the median spacing,
-       over edges that are not concave).
+       them (floor a patch ran onto round a soft edge), in 4 x absorb_rounds rounds.
     5. What is left (curved objects too small for a patch: a ball, a bowl) is split into parts
-       connected by edges that are not concave; parts of min_size up to object_extent^2 /
-       spacing^2 points become segments; the rest is absorbed as in 4 (floor and walls only on
-       their plane), and what is still left forms parts of its own or joins any neighbour.
+       connected by edges that are not concave, between points of like colour; parts of min_size up
+       to object_extent^2 / spacing^2 points become segments. Then all segments grow by
+       absorb_rounds rounds into the unassigned points next to them (a point takes the most common
+       label among its 12 nearest neighbours within 3x the median spacing, over edges that are not
+       concave, from points of like colour; floor and walls only on their plane), the parts are
+       formed again, and the rest is absorbed the same way but over any edge; what is still left
+       forms parts of its own or joins any neighbour.
     6. Segments of <= fragment_points join their one best neighbour where the vote of 3 allows
        (not floor or walls).
+    7. The parts of an object: segments of <= part_points join their one best neighbour (not floor
+       or walls) whose mean chromaticity is within part_colour_tolerance and mean brightness within
+       part_brightness_ratio of theirs, where at most part_concave_share of the edges between them
+       are concave (a leg meets the underside of its table top in a concave crease, a box stands
+       on a table of another shade). One best neighbour each, so no chain joins two large segments.
     Adjacency is always the 12 nearest neighbours. Labels: 0 = largest segment; -1 only for points
     with no segment within reach.
     """
@@ -362,6 +409,9 @@ def segment_convex(
         else:
             dirs = np.ascontiguousarray(np.asarray(view_dirs, dtype=np.float32)[order])
         _seg_convex.orient(normals, dirs)
+        rgb = None if colors is None else _checked_colors(colors, len(points))[order]
+        chroma = _chromaticity(rgb, len(points))
+        ct = np.float32(colour_tolerance)
         patches, patch_sizes = _seg_convex.grow_patches(
             nbr,
             normals,
@@ -370,6 +420,8 @@ def segment_convex(
             np.float32(np.cos(patch_angle_rad)),
             np.float32(patch_curvature),
             np.float32(np.cos(seed_angle_rad)),
+            chroma,
+            ct,
         )
         m = min(k, 12)  # the nearest neighbours that count as adjacent
         big = patch_sizes >= patch_points
@@ -379,33 +431,47 @@ def segment_convex(
         spacing = float(np.median(np.linalg.norm(xyz - xyz[nbr[:, 1]], axis=1)))
         planes = _structure_planes(xyz, raw, structure_extent, structure_thickness)
         gap = 3.0 * spacing
-        # Floor and walls take the stray points on their planes first; then small curved objects (a
-        # ball, a bowl at 2 cm voxels), which have no large patch, keep their points, connected
-        # without a concave edge, as segments of their own before anything absorbs them.
         tol, thick = concave_tolerance, structure_thickness
+        surface = (nbr, m, raw, xyz, normals, chroma, gap)  # raw is changed in place by absorb
         # Floor a patch ran onto round a soft edge (a cushion's) goes back to the floor: points on a
         # floor/wall plane, facing like it, are offered to it; those it does not reach stay.
         offered = _on_structure(xyz, normals, raw, planes, thick)
         kept = raw[offered]
         raw[offered] = -1
-        _seg_convex.absorb(nbr, m, raw, xyz, normals, gap, tol, planes, thick, True, absorb_rounds * 4)
+        _seg_convex.absorb(*surface, tol, ct, planes, thick, True, absorb_rounds * 4)
         unreached = offered & (raw < 0)
         raw[unreached] = kept[raw[offered] < 0]
-        _seg_convex.absorb(nbr, m, raw, xyz, normals, gap, tol, planes, thick, False, absorb_rounds)
-        # An object-sized part only: noisy stretches of real scans connect into parts of rooms.
+        # Small curved objects (a ball, a bowl at 2 cm voxels), which have no large patch, keep
+        # their points as segments of their own before the segments round them grow. An
+        # object-sized part only: noisy stretches of real scans connect into parts of rooms.
         object_points = (object_extent / spacing) ** 2
-        raw = _leftover_segments(nbr, m, raw, xyz, normals, gap, concave_tolerance, min_size, object_points)
-        planes = np.concatenate([planes, np.full((max(int(raw.max()) + 1 - len(planes), 0), 4), np.nan)])
-        if _seg_convex.absorb(nbr, m, raw, xyz, normals, gap, np.inf, planes, thick, False, 50):
+        parts = (xyz, normals, chroma, gap, tol, colour_tolerance, min_size, object_points)
+        raw = _leftover_segments(nbr, m, raw, *parts)
+        planes = _planes_for(planes, raw)
+        _seg_convex.absorb(
+            nbr, m, raw, xyz, normals, chroma, gap, tol, ct, planes, thick, False, absorb_rounds
+        )
+        raw = _leftover_segments(nbr, m, raw, *parts)
+        planes = _planes_for(planes, raw)
+        if _seg_convex.absorb(nbr, m, raw, xyz, normals, chroma, gap, np.inf, ct, planes, thick, False, 50):
             # What no segment could take (legs seen only against the floor): its connected parts of
             # >= min_size are segments of their own, the crumbs go to any neighbour.
-            raw = _leftover_segments(nbr, m, raw, xyz, normals, gap, np.inf, min_size)
+            raw = _leftover_segments(
+                nbr, m, raw, xyz, normals, chroma, gap, np.inf, colour_tolerance, min_size
+            )
             free = np.full((int(raw.max()) + 1, 4), np.nan)
-            _seg_convex.absorb(nbr, m, raw, xyz, normals, gap, np.inf, free, 0.0, False, 50)
+            _seg_convex.absorb(nbr, m, raw, xyz, normals, chroma, gap, np.inf, np.inf, free, 0.0, False, 50)
         # Segments now cover what small patches could not vote for: merge across convex edges again.
         structure = np.zeros(int(raw.max()) + 1, dtype=bool)
         structure[: len(planes)] = ~np.isnan(planes[: len(structure), 0])
-        raw = _merge_convex(nbr, m, raw, ~structure, xyz, normals, *vote, fragment_points)
+        merged = _merge_convex(nbr, m, raw, ~structure, xyz, normals, *vote, fragment_points)
+        if rgb is not None:
+            structure = _still_structure(structure, raw, merged)
+            brightness = rgb.astype(np.float64).sum(axis=1)
+            like = (part_colour_tolerance, brightness, part_brightness_ratio)
+            part_vote = (concave_tolerance, part_concave_share, min_edges, part_points)
+            merged = _merge_convex(nbr, m, merged, ~structure, xyz, normals, *part_vote, chroma, *like)
+        raw = merged
         # Number the segments by decreasing size (each holds >= min_size: absorbing only adds).
         assigned = raw >= 0
         _, dense = np.unique(raw[assigned], return_inverse=True)
@@ -416,6 +482,26 @@ def segment_convex(
         labels_grid[assigned] = rank[dense]
         n_segments = len(sizes)
     return _in_input_order(order, labels_grid, normals, curvature, n_segments, mid - start, start)
+
+
+def _planes_for(planes: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """planes extended with NaN rows (no plane) for the segments added since."""
+    return np.concatenate([planes, np.full((max(int(labels.max()) + 1 - len(planes), 0), 4), np.nan)])
+
+
+def _still_structure(structure: np.ndarray, before: np.ndarray, after: np.ndarray) -> np.ndarray:
+    """The floor/wall flags of the labels before a merge, carried to the labels after it."""
+    out = np.zeros(int(after.max()) + 1, dtype=bool)
+    was = (before >= 0) & structure[before.clip(min=0)]
+    out[after[was]] = True
+    return out
+
+
+def _checked_colors(colors: np.ndarray, n: int) -> np.ndarray:
+    colors = np.asarray(colors)
+    if colors.shape != (n, 3):
+        raise InvalidInput(f"colors must have shape ({n}, 3) like the points, got {colors.shape}")
+    return colors
 
 
 def _in_input_order(

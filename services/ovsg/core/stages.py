@@ -101,7 +101,7 @@ def check_fused(cloud: FusedCloud, params: SceneParams) -> FusedCloud:
 def segment(cloud: FusedCloud, params: SceneParams) -> Segmentation:
     """The cloud split into segments (object nodes) by ``params.segmenter``."""
     if params.segmenter == "convex":
-        return segment_convex(cloud.points, cloud.view_dirs, min_size=params.min_segment_points)
+        return segment_convex(cloud.points, cloud.view_dirs, cloud.colors, min_size=params.min_segment_points)
     return segment_points(
         cloud.points,
         knn=params.knn,
