@@ -1,6 +1,7 @@
 """Object recovery: the "paper" segmenter (PCL's region growing) against "convex", side by side.
 
-    python bench/recovery.py [--seeds 0 1 2 3] [--redkitchen] [--png-dir DIR] [--skip-synthetic]
+    python bench/recovery.py [--seeds 0 1 2 3] [--objects] [--redkitchen] [--png-dir DIR]
+                             [--skip-synthetic]
 
 Synthetic: the cluttered room of tests/synthetic/clutter.py per seed, clean and seen through the
 Kinect-like sensor model (tests/synthetic/sensor.py), fused by the pipeline's fusion at the default
@@ -9,7 +10,10 @@ IoU >= 0.5, pieces per object, share of object points unassigned, objects merged
 Each segmenter runs with its default parameters (SceneParams' defaults, min_segment_points 50).
 Real: 7-Scenes redkitchen (../shared/data), every 5th frame, 1 cm voxel, depth cut at 4 m, fused
 by the pipeline's fusion: unassigned share, segments of >= 100 points, the largest segment's share
-of the scene, segmentation seconds after warm-up; with --png-dir a top-down picture per segmenter.
+of the scene, segmentation seconds after warm-up (median of 3 runs, the segmenters alternating);
+with --png-dir a top-down picture per segmenter, and one of the first seed's noisy room.
+With --objects, each object that is not recovered whole (IoU < 0.5, more than one piece, unassigned
+points or merged into floor/walls) is printed with the segments that hold its pieces.
 """
 
 from __future__ import annotations
@@ -47,7 +51,26 @@ def segment(cloud: FusedCloud, segmenter: str) -> tuple[Segmentation, float]:
     return seg, time.perf_counter() - start
 
 
-def synthetic(seeds: list[int]) -> None:
+def object_failures(score, truth: np.ndarray, labels: np.ndarray, names: dict[int, str]) -> None:
+    """Each object that is not one whole segment, and what its pieces are mostly made of."""
+    sizes = np.bincount(labels[labels >= 0])
+    ids = {name: object_id for object_id, name in names.items()}
+    for o in score.objects:
+        if o.best_iou >= 0.5 and o.pieces == 1 and o.unassigned == 0 and o.in_structure < 0.25:
+            continue
+        own = labels[truth == ids[o.name]]
+        overlap = np.bincount(own[own >= 0], minlength=len(sizes))
+        pieces = []
+        for s in np.flatnonzero(overlap >= 0.05 * o.n_points):
+            majority = np.bincount(truth[labels == s]).argmax()
+            pieces.append(f"{overlap[s]}/{sizes[s]} of a {names.get(int(majority), 'none')} segment")
+        print(
+            f"    {o.name:10} {o.n_points:6d} pts, IoU {o.best_iou:.2f}, {o.unassigned:.0%} unassigned: "
+            + "; ".join(pieces)
+        )
+
+
+def synthetic(seeds: list[int], objects: bool, png_dir: Path | None) -> None:
     print(
         f"{'room':14} {'segmenter':9} {'recovered':>9} {'pieces':>6} {'unassigned':>10} "
         f"{'merged':>6} {'seconds':>7}"
@@ -70,12 +93,19 @@ def synthetic(seeds: list[int]) -> None:
                     f"{room:14} {segmenter:9} {score.recovered:9.0%} {score.pieces:6.2f} "
                     f"{score.unassigned:10.1%} {score.merged_into_structure:6d} {seconds:7.2f}"
                 )
-    print("medians over seeds:")
+                if objects:
+                    object_failures(score, truth, seg.labels, names)
+                if png_dir is not None and noisy and seed == seeds[0]:
+                    png_dir.mkdir(parents=True, exist_ok=True)
+                    up = np.array([0.0, 0.0, 1.0])  # the synthetic rooms are z up
+                    top_down_png(cloud.points, seg.labels, up, png_dir / f"segmentation-room-{segmenter}.png")
+    print("medians (and means of pieces) over seeds:")
     for (noisy, segmenter), scores in rows.items():
         print(
             f"  {'noisy' if noisy else 'clean'} {segmenter:7}: recovered "
             f"{statistics.median(s.recovered for s in scores):.0%}, pieces "
-            f"{statistics.median(s.pieces for s in scores):.2f}, unassigned "
+            f"{statistics.median(s.pieces for s in scores):.2f} (mean "
+            f"{statistics.mean(s.pieces for s in scores):.2f}), unassigned "
             f"{statistics.median(s.unassigned for s in scores):.1%}, merged into floor/walls "
             f"{statistics.median(s.merged_into_structure for s in scores)}"
         )
@@ -114,13 +144,21 @@ def redkitchen(png_dir: Path | None) -> None:
         f"redkitchen: {len(plan.positions)} frames fused to {n:,} points "
         f"in {time.perf_counter() - start:.1f} s"
     )
+    seconds: dict[str, list[float]] = {s: [] for s in SEGMENTERS}
+    results: dict[str, Segmentation] = {}
+    for _ in range(3):  # alternating, so that both see the same load on the shared cores
+        for segmenter in SEGMENTERS:
+            results[segmenter], took = segment(cloud, segmenter)
+            seconds[segmenter].append(took)
     for segmenter in SEGMENTERS:
-        seg, seconds = segment(cloud, segmenter)
+        seg = results[segmenter]
         sizes = np.bincount(seg.labels[seg.labels >= 0])
+        times = ", ".join(f"{t:.2f}" for t in seconds[segmenter])
         print(
             f"  {segmenter:7}: unassigned {seg.n_unassigned / n:.1%}, "
             f"{int((sizes >= 100).sum())} segments of >= 100 points ({seg.n_segments} in all), "
-            f"largest {sizes.max() / n:.1%} of the scene, {seconds:.2f} s"
+            f"largest {sizes.max() / n:.1%} of the scene, {statistics.median(seconds[segmenter]):.2f} s "
+            f"(median of {times})"
         )
         if png_dir is not None:
             png_dir.mkdir(parents=True, exist_ok=True)
@@ -137,10 +175,11 @@ def main() -> None:
     parser.add_argument("--redkitchen", action="store_true", help="also the real frames")
     parser.add_argument("--png-dir", type=Path, default=None, help="write the redkitchen pictures here")
     parser.add_argument("--skip-synthetic", action="store_true")
+    parser.add_argument("--objects", action="store_true", help="print the objects not recovered whole")
     args = parser.parse_args()
     warm_up()
     if not args.skip_synthetic:
-        synthetic(args.seeds)
+        synthetic(args.seeds, args.objects, args.png_dir)
     if args.redkitchen:
         redkitchen(args.png_dir)
 

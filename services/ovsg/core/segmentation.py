@@ -254,14 +254,12 @@ def _merge_convex(
     n_concave = np.bincount(inverse, weights=convexity < -concave_tolerance, minlength=len(pairs))
     merge = (n_edges >= min_edges) & (n_concave <= concave_share * n_edges)
     if chroma is not None:
-        mean = np.stack([np.bincount(labels, chroma[:, a], n_labels) for a in range(3)], 1)
-        mean /= np.bincount(labels, minlength=n_labels).clip(min=1)[:, None]
+        count = np.bincount(labels, minlength=n_labels).clip(min=1).astype(np.float64)
+        mean = np.stack([np.bincount(labels, chroma[:, c], n_labels) for c in range(3)], 1) / count[:, None]
         a, b = pairs // n_labels, pairs % n_labels
         merge &= np.abs(mean[a] - mean[b]).sum(axis=1) <= colour_tolerance
         if brightness is not None:
-            light = np.bincount(labels, brightness, n_labels) / np.bincount(labels, minlength=n_labels).clip(
-                min=1
-            )
+            light = np.bincount(labels, brightness, n_labels) / count
             ratio = np.maximum(light[a], light[b]) / np.maximum(np.minimum(light[a], light[b]), 1.0)
             merge &= ratio <= brightness_ratio
     first, second = pairs[merge] // n_labels, pairs[merge] % n_labels
