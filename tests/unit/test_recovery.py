@@ -118,9 +118,32 @@ def test_the_convex_segmenter_keeps_objects_whole_where_region_growing_splits_th
     paper = recovery(
         truth, stages.segment(cloud, SceneParams(segmenter="paper")).labels, names, structure_ids(scene)
     )
+    # Seed 0 measured: all 11 objects recovered, 1.09 (clean) and 1.55 (noisy) pieces per object.
     assert convex.recovered >= 0.9, convex.summary()
-    assert convex.unassigned <= 0.05 and convex.merged_into_structure <= 2, convex.summary()
+    assert convex.pieces <= {"clean": 1.2, "noisy": 1.6}[room], convex.summary()
+    assert convex.unassigned <= 0.05 and convex.merged_into_structure == 0, convex.summary()
     assert paper.recovered <= 0.3 and paper.unassigned >= 0.3, paper.summary()  # the issue's finding
+
+
+def test_convex_segmenter_parts_stop_where_the_colour_changes() -> None:
+    """With no patch large enough to vote (patch_points above the cloud), the surface is cut into
+    parts (step 5), as a ball too small for a patch is: over smooth edges only between points of
+    like colour, so a yellow half and a grey half stay two segments."""
+    u, v = np.meshgrid(np.arange(40) * 0.01, np.arange(40) * 0.01)
+    plane = np.stack([u.ravel(), v.ravel(), np.zeros(u.size)], 1).astype(np.float32)
+    up = np.tile(np.float32([0.0, 0.0, 1.0]), (len(plane), 1))  # seen from above
+    yellow = plane[:, 0] >= 0.2
+    colors = np.where(yellow[:, None], np.uint8([220, 220, 30]), np.uint8([120, 120, 120]))
+    alike = segment_convex(plane, up, patch_points=10**6)
+    assert alike.n_segments == 1 and alike.n_unassigned == 0
+    split = segment_convex(plane, up, colors, patch_points=10**6)
+    assert split.n_segments == 2 and split.n_unassigned == 0
+    yellow_label, grey_label = (np.bincount(split.labels[half]).argmax() for half in (yellow, ~yellow))
+    assert yellow_label != grey_label
+    assert (split.labels[yellow] == yellow_label).mean() >= 0.97  # the seam's crumbs may go either way
+    assert (split.labels[~yellow] == grey_label).mean() >= 0.97
+    with pytest.raises(InvalidInput, match="colors"):
+        segment_convex(plane, up, colors[:10])
 
 
 def test_segmenter_param_is_validated_and_paper_stays_pcl_region_growing(fused) -> None:
