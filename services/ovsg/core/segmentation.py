@@ -351,6 +351,7 @@ def segment_convex(
     fragment_points: int = 100,
     object_extent: float = 1.0,
     colour_tolerance: float = 0.1,
+    patch_colour_tolerance: float = 0.3,
     part_points: int = 2000,
     part_colour_tolerance: float = 0.05,
     part_brightness_ratio: float = 1.4,
@@ -371,8 +372,10 @@ def segment_convex(
        points above patch_curvature join but do not expand (so patches stop at creases).
     3. Adjacent patches of >= patch_points each, sharing >= min_edges kNN edges of which at most
        concave_share are concave (LCCP's test on the edge's two points, concave below
-       -concave_tolerance), are merged (connected components). Concave creases (an object standing
-       on the floor or a table, a wall's corner) separate; convex ones (a box's edges) do not.
+       -concave_tolerance), are merged (connected components), unless their mean chromaticities
+       differ by more than patch_colour_tolerance (a blue cushion and the grey floor round its soft
+       edge). Concave creases (an object standing on the floor or a table, a wall's corner)
+       separate; convex ones (a box's edges) do not.
     4. Floor and walls (merged segments that are planar: standard deviation < structure_thickness
        across, >= structure_extent metres along both in-plane axes) take the unassigned points
        within structure_thickness of their plane, and those of other segments there that face like
@@ -424,7 +427,7 @@ def segment_convex(
         m = min(k, 12)  # the nearest neighbours that count as adjacent
         big = patch_sizes >= patch_points
         vote = (concave_tolerance, concave_share, min_edges)
-        raw = _merge_convex(nbr, m, patches, big, xyz, normals, *vote)
+        raw = _merge_convex(nbr, m, patches, big, xyz, normals, *vote, None, chroma, patch_colour_tolerance)
         raw[~big[patches] | (np.bincount(raw)[raw] < min_size)] = -1
         spacing = float(np.median(np.linalg.norm(xyz - xyz[nbr[:, 1]], axis=1)))
         planes = _structure_planes(xyz, raw, structure_extent, structure_thickness)
