@@ -59,8 +59,10 @@ def run(args: argparse.Namespace) -> int:
     warm_up()
     if args.method == "convex":
         view_dirs = np.asarray(cloud.normals, dtype=np.float32) if cloud.has_normals() else None
+        # open3d reads colours as floats in [0, 1]; the segmenter compares them as 8-bit RGB.
+        colors = np.rint(np.asarray(cloud.colors) * 255).astype(np.uint8) if cloud.has_colors() else None
         seg = segment_convex(
-            points, view_dirs, knn=args.knn or 60, min_size=args.min_size, threads=args.threads
+            points, view_dirs, colors, knn=args.knn or 60, min_size=args.min_size, threads=args.threads
         )
     else:
         seg = segment_points(
