@@ -98,7 +98,13 @@ def synthetic(seeds: list[int], objects: bool, png_dir: Path | None) -> None:
                 if png_dir is not None and noisy and seed == seeds[0]:
                     png_dir.mkdir(parents=True, exist_ok=True)
                     up = np.array([0.0, 0.0, 1.0])  # the synthetic rooms are z up
-                    top_down_png(cloud.points, seg.labels, up, png_dir / f"segmentation-room-{segmenter}.png")
+                    top_down_png(
+                        cloud.points,
+                        seg.labels,
+                        up,
+                        png_dir / f"segmentation-room-{segmenter}.png",
+                        pixel=0.02,
+                    )
     print("medians (and means of pieces) over seeds:")
     for (noisy, segmenter), scores in rows.items():
         print(
