@@ -158,8 +158,8 @@ def test_segmenter_param_is_validated_and_paper_stays_pcl_region_growing(fused) 
 
 def test_convex_segmenter_results_do_not_depend_on_threads(fused) -> None:
     _, cloud, _ = fused["noisy"]
-    one = segment_convex(cloud.points, cloud.view_dirs, threads=1)
-    two = segment_convex(cloud.points, cloud.view_dirs, threads=2)
+    one = segment_convex(cloud.points, cloud.view_dirs, cloud.colors, threads=1)
+    two = segment_convex(cloud.points, cloud.view_dirs, cloud.colors, threads=2)
     assert np.array_equal(one.labels, two.labels) and one.n_segments == two.n_segments
     with pytest.raises(InvalidInput):
         segment_convex(np.zeros((10, 2), np.float32))

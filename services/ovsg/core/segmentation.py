@@ -352,7 +352,7 @@ def segment_convex(
     object_extent: float = 1.0,
     colour_tolerance: float = 0.1,
     patch_colour_tolerance: float = 0.3,
-    part_points: int = 2000,
+    part_points: int = 4000,
     part_colour_tolerance: float = 0.05,
     part_brightness_ratio: float = 1.4,
     part_concave_share: float = 0.6,
