@@ -118,9 +118,9 @@ def test_the_convex_segmenter_keeps_objects_whole_where_region_growing_splits_th
     paper = recovery(
         truth, stages.segment(cloud, SceneParams(segmenter="paper")).labels, names, structure_ids(scene)
     )
-    # Seed 0 measured: all 11 objects recovered, 1.09 (clean) and 1.55 (noisy) pieces per object.
+    # Seed 0 measured: all 11 objects recovered, 1.00 (clean) and 1.45 (noisy) pieces per object.
     assert convex.recovered >= 0.9, convex.summary()
-    assert convex.pieces <= {"clean": 1.2, "noisy": 1.6}[room], convex.summary()
+    assert convex.pieces <= {"clean": 1.1, "noisy": 1.5}[room], convex.summary()
     assert convex.unassigned <= 0.05 and convex.merged_into_structure == 0, convex.summary()
     assert paper.recovered <= 0.3 and paper.unassigned >= 0.3, paper.summary()  # the finding
 

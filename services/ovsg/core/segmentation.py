@@ -412,7 +412,7 @@ def segment_convex(
         _seg_convex.orient(normals, dirs)
         rgb = None if colors is None else _checked_colors(colors, len(points))[order]
         chroma = _chromaticity(rgb, len(points))
-        ct = np.float32(colour_tolerance)
+        ct = float(colour_tolerance)  # float64 in every call: one compiled signature per kernel
         patches, patch_sizes = _seg_convex.grow_patches(
             nbr,
             normals,
