@@ -307,7 +307,10 @@ def _leftover_segments(
     sizes = np.bincount(part[left], minlength=len(labels))[part.clip(min=0)]
     grown = left & (sizes >= min_size) & (sizes <= max_size)
     out = labels.copy()
-    out[grown] = labels.max() + 1 + part[grown]
+    # New ids numbered densely (a part's root is a point index: ids up to N would size every
+    # per-segment array after this by the cloud).
+    _, dense = np.unique(part[grown], return_inverse=True)
+    out[grown] = labels.max() + 1 + dense.astype(np.int32)
     return out
 
 
