@@ -393,11 +393,12 @@ def segment_convex(
        forms parts of its own or joins any neighbour.
     6. Segments of <= fragment_points join their one best neighbour where the vote of 3 allows
        (not floor or walls).
-    7. The parts of an object: segments of <= part_points join their one best neighbour (not floor
-       or walls) whose mean chromaticity is within part_colour_tolerance and mean brightness within
-       part_brightness_ratio of theirs, where at most part_concave_share of the edges between them
-       are concave (a leg meets the underside of its table top in a concave crease, a box stands
-       on a table of another shade). One best neighbour each, so no chain joins two large segments.
+    7. The parts of an object (with colours only): segments of <= part_points join their one best
+       neighbour (not floor or walls) whose mean chromaticity is within part_colour_tolerance and
+       mean brightness within part_brightness_ratio of theirs, where at most part_concave_share of
+       the edges between them are concave (a leg meets the underside of its table top in a concave
+       crease, a box stands on a table of another shade). One best neighbour each, so no chain
+       joins two large segments.
     Adjacency is always the 12 nearest neighbours. Labels: 0 = largest segment; -1 only for points
     with no segment within reach.
     """
@@ -436,13 +437,14 @@ def segment_convex(
         planes = _structure_planes(xyz, raw, structure_extent, structure_thickness)
         gap = 3.0 * spacing
         tol, thick = concave_tolerance, structure_thickness
-        surface = (nbr, m, raw, xyz, normals, chroma, gap)  # raw is changed in place by absorb
         # Floor a patch ran onto round a soft edge (a cushion's) goes back to the floor: points on a
         # floor/wall plane, facing like it, are offered to it; those it does not reach stay.
         offered = _on_structure(xyz, normals, raw, planes, thick)
         kept = raw[offered]
         raw[offered] = -1
-        _seg_convex.absorb(*surface, tol, ct, planes, thick, True, absorb_rounds * 4)
+        _seg_convex.absorb(
+            nbr, m, raw, xyz, normals, chroma, gap, tol, ct, planes, thick, True, absorb_rounds * 4
+        )
         unreached = offered & (raw < 0)
         raw[unreached] = kept[raw[offered] < 0]
         # Small curved objects (a ball, a bowl at 2 cm voxels), which have no large patch, keep
