@@ -3,8 +3,9 @@
     python bench/lccp.py [--workdir DIR] [--seeds 0 1] [--threads 2] [--skip-redkitchen]
 
 Clouds, each fused by the pipeline's fusion (``stages.fuse``; the convex segmenter needs the view
-directions only that fusion keeps) and written once as a binary PCD (x y z, and the view directions
-as normals, which ``ovsg segment --method convex`` reads and PCL's program ignores):
+directions only that fusion keeps) and written once as a binary PCD (x y z, the view directions as
+normals, which ``ovsg segment --method convex`` reads and PCL's program ignores, and the colours,
+which the convex segmenter uses as the pipeline does):
 - noisy synthetic rooms: tests/synthetic/clutter.py seen through the Kinect-like sensor model
   (tests/synthetic/sensor.py), one per seed, at the default 2 cm voxel;
 - real: 7-Scenes redkitchen, every 5th of frames 0-499, 1 cm voxel, depth cut at 4 m (the frames and
@@ -74,7 +75,7 @@ def both(
         workdir / f"{name}-lccp.bin",
         workdir / f"{name}-ours.npy",
     )
-    write_pcd(pcd, cloud.points, cloud.view_dirs)
+    write_pcd(pcd, cloud.points, cloud.view_dirs, cloud.colors)
     seed = max(0.03, 3 * voxel)
     env = dict(os.environ, OMP_NUM_THREADS=str(threads))
     # voxel seed knn concavity smoothness min_segment_size threads extended sanity

@@ -36,14 +36,21 @@ PCL_SOURCE = REPO / "bench" / "pcl" / "region_growing.cpp"
 PCL_PACKAGES = ["pcl_segmentation", "pcl_features", "pcl_io", "pcl_search", "pcl_kdtree", "pcl_common"]
 
 
-def write_pcd(path: Path, points: np.ndarray, normals: np.ndarray | None = None) -> None:
-    """Binary PCD with float32 x y z (and normal_x normal_y normal_z if given): both programs read
-    exactly the same coordinates."""
+def write_pcd(
+    path: Path, points: np.ndarray, normals: np.ndarray | None = None, colors: np.ndarray | None = None
+) -> None:
+    """Binary PCD with float32 x y z (and normal_x normal_y normal_z, and rgb — PCL's packed
+    0x00RRGGBB in a float's bits — if given): both programs read exactly the same cloud."""
     fields = np.ascontiguousarray(points, dtype=np.float32)
     names = "x y z"
     if normals is not None:
         fields = np.ascontiguousarray(np.concatenate([fields, normals.astype(np.float32)], axis=1))
         names += " normal_x normal_y normal_z"
+    if colors is not None:
+        rgb = colors.astype(np.uint32)
+        packed = ((rgb[:, 0] << 16) | (rgb[:, 1] << 8) | rgb[:, 2]).view(np.float32)
+        fields = np.ascontiguousarray(np.concatenate([fields, packed[:, None]], axis=1))
+        names += " rgb"
     n, width = fields.shape
     header = (
         f"# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\nFIELDS {names}\n"
