@@ -1,12 +1,14 @@
 """Object recovery: the "paper" segmenter (PCL's region growing) against "convex", side by side.
 
-    python bench/recovery.py [--seeds 0 1 2 3] [--objects] [--redkitchen] [--png-dir DIR]
-                             [--skip-synthetic]
+    python bench/recovery.py [--seeds 0 1 2 3] [--objects] [--same-colour] [--redkitchen]
+                             [--png-dir DIR] [--skip-synthetic]
 
 Synthetic: the cluttered room of tests/synthetic/clutter.py per seed, clean and seen through the
 Kinect-like sensor model (tests/synthetic/sensor.py), fused by the pipeline's fusion at the default
 2 cm voxel; per segmenter the recovery metric of tests/synthetic/recovery.py (objects recovered at
 IoU >= 0.5, pieces per object, share of object points unassigned, objects merged into floor/walls).
+With --same-colour also the same rooms with every object in the table's colour, where only shape
+can tell objects apart (the convex segmenter uses colour as a tie-breaker: this shows its cost).
 Each segmenter runs with its default parameters (SceneParams' defaults, min_segment_points 50).
 Real: 7-Scenes redkitchen (../shared/data), every 5th frame, 1 cm voxel, depth cut at 4 m, fused
 by the pipeline's fusion: unassigned share, segments of >= 100 points, the largest segment's share
@@ -70,7 +72,7 @@ def object_failures(score, truth: np.ndarray, labels: np.ndarray, names: dict[in
         )
 
 
-def synthetic(seeds: list[int], objects: bool, png_dir: Path | None) -> None:
+def synthetic(seeds: list[int], objects: bool, png_dir: Path | None, same_colour: bool = False) -> None:
     print(
         f"{'room':14} {'segmenter':9} {'recovered':>9} {'pieces':>6} {'unassigned':>10} "
         f"{'merged':>6} {'seconds':>7}"
@@ -78,7 +80,7 @@ def synthetic(seeds: list[int], objects: bool, png_dir: Path | None) -> None:
     rows: dict[tuple[bool, str], list] = {}
     for seed in seeds:
         for noisy in (False, True):
-            scene = make_cluttered_room(seed)
+            scene = make_cluttered_room(seed, same_colour=same_colour)
             if noisy:
                 scene = with_sensor(scene, SensorModel(), seed)
             cloud = fuse_scene(scene, SceneParams().voxel_size)
@@ -95,7 +97,7 @@ def synthetic(seeds: list[int], objects: bool, png_dir: Path | None) -> None:
                 )
                 if objects:
                     object_failures(score, truth, seg.labels, names)
-                if png_dir is not None and noisy and seed == seeds[0]:
+                if png_dir is not None and noisy and seed == seeds[0] and not same_colour:
                     png_dir.mkdir(parents=True, exist_ok=True)
                     up = np.array([0.0, 0.0, 1.0])  # the synthetic rooms are z up
                     top_down_png(
@@ -182,10 +184,18 @@ def main() -> None:
     parser.add_argument("--png-dir", type=Path, default=None, help="write the redkitchen pictures here")
     parser.add_argument("--skip-synthetic", action="store_true")
     parser.add_argument("--objects", action="store_true", help="print the objects not recovered whole")
+    parser.add_argument(
+        "--same-colour",
+        action="store_true",
+        help="also the rooms with every object in the table's colour (shape alone tells them apart)",
+    )
     args = parser.parse_args()
     warm_up()
     if not args.skip_synthetic:
         synthetic(args.seeds, args.objects, args.png_dir)
+        if args.same_colour:
+            print("every object in the table's colour:")
+            synthetic(args.seeds, args.objects, None, same_colour=True)
     if args.redkitchen:
         redkitchen(args.png_dir)
 

@@ -105,8 +105,10 @@ def _vase(radius: float, height: float, z: float) -> o3d.geometry.TriangleMesh:
 
 
 def make_cluttered_room(
-    seed: int = 0, n_frames: int = 48, width: int = 320, height: int = 240
+    seed: int = 0, n_frames: int = 48, width: int = 320, height: int = 240, same_colour: bool = False
 ) -> SyntheticScene:
+    """With same_colour, every object has the table's colour (colour tells nothing apart: a white
+    mug on a white counter), as a check on what the segmenter does from shape alone."""
     rng = np.random.default_rng(seed)
 
     def jitter(xy: tuple[float, float], amount: float = 0.15) -> tuple[float, float]:
@@ -153,6 +155,8 @@ def make_cluttered_room(
         )
     ]
     for name, colour in CLUTTER.items():
+        if same_colour:
+            colour = CLUTTER["table"]
         hue = colour if isinstance(colour, str) else None
         rgb = PROBE_COLORS[colour] if isinstance(colour, str) else colour
         objects.append(SceneObject(len(objects) + 1, name, name, rgb, hue, meshes[name]))
