@@ -7,7 +7,7 @@ dataset's own files (JPEG colour, millimetre depth PNG). Per model:
 1. sustained mapping rate: every frame sent as fast as the server takes it (4 per request); frames/s
    = frames / time until the worker has fused them all (target >= 15 frames/s; encoding may lag);
 2. delay at --fps (15): a sender holds the rate, a poller reads the scene record every 20 ms; a
-   frame's delay is from its 202 until the published map covers it (``stats.frames_mapped``), i.e.
+   frame's delay is from its 202 until the published map covers it (``stats.frames_covered``), i.e.
    its objects answer queries (median, p95; target <= 2 s with probe-color). Also whether mapping
    kept up (frames fused when the last frame was sent);
 3. the peer: the upload of the same frames as an archive (seconds to ready), and the finished live
@@ -69,7 +69,8 @@ def sustained(client: OvsgClient, camera, frames, params) -> tuple[float, float,
     for k in range(0, len(frames), 4):
         live.send_frames(frames[k : k + 4])
     sent = time.monotonic() - start
-    wait(client, live.id, lambda r: r["stats"].get("frames_fused") == len(frames))
+    # Integrated: read, decided keyframe or not, and fused if it is one.
+    wait(client, live.id, lambda r: r["stats"].get("frames_integrated") == len(frames))
     fused = time.monotonic() - start
     cpu_per_frame = (time.process_time() - cpu) / len(frames)
     return len(frames) / fused, len(frames) / sent, cpu_per_frame, live.id
@@ -84,7 +85,7 @@ def delays(client: OvsgClient, camera, frames, params, fps: float) -> tuple[list
     def poll() -> None:
         seen = 0
         while not done.is_set() or seen < len(frames):
-            mapped = int(client.get_scene(live.id)["stats"].get("frames_mapped", 0))
+            mapped = int(client.get_scene(live.id)["stats"].get("frames_covered", 0))
             now = time.monotonic()
             for k in range(seen, mapped):
                 mapped_at[k] = now
@@ -98,7 +99,7 @@ def delays(client: OvsgClient, camera, frames, params, fps: float) -> tuple[list
         time.sleep(max(0.0, start + k / fps - time.monotonic()))
         live.send_frame(frame)
         arrived.append(time.monotonic())
-    fused_when_sent = int(client.get_scene(live.id)["stats"].get("frames_fused", 0))
+    fused_when_sent = int(client.get_scene(live.id)["stats"].get("frames_integrated", 0))
     done.set()
     poller.join(600)
     return [mapped_at[k] - arrived[k] for k in range(len(frames)) if k in mapped_at], fused_when_sent, live.id
@@ -158,7 +159,7 @@ def run_model(model: str, camera, frames, fps: float, params: dict) -> None:
                 print(
                     f"{model}: at {fps:g} frames/s: delay to answering median {statistics.median(d):.2f} s, "
                     f"p95 {np.percentile(d, 95):.2f} s, max {max(d):.2f} s over {len(d)} frames; "
-                    f"fused when the last was sent: {fused}/{len(frames)}"
+                    f"integrated when the last was sent: {fused}/{len(frames)}"
                 )
                 client.delete_scene(delay_id)
                 upload_s, upload_id = upload_seconds(client, frames, params, Path(tmp))
@@ -179,14 +180,26 @@ def main() -> int:
     ap.add_argument("--fps", type=float, default=15.0)
     ap.add_argument("--models", nargs="+", default=["probe-color", "random:ViT-B-32"])
     ap.add_argument("--max-views", type=int, default=3, help="views per object (bounds the CLIP finish)")
+    ap.add_argument(
+        "--keyframes",
+        choices=["every", "default"],
+        default="every",
+        help="every: fuse every frame (keyframe_translation 0, the hard case); default: SceneParams'",
+    )
     args = ap.parse_args()
+    params: dict = {"max_views": args.max_views}
+    if args.keyframes == "every":
+        params["keyframe_translation"] = 0.0
     if not DATA.exists():
         print(f"needs {DATA}")
         return 1
     camera, frames = load_frames(args.frames)
-    print(f"{len(frames)} frames of 7-Scenes redkitchen, 640x480; load average {os.getloadavg()[0]:.1f}")
+    print(
+        f"{len(frames)} frames of 7-Scenes redkitchen, 640x480, keyframes {args.keyframes}; "
+        f"load average {os.getloadavg()[0]:.1f}"
+    )
     for model in args.models:
-        run_model(model, camera, frames, args.fps, {"max_views": args.max_views})
+        run_model(model, camera, frames, args.fps, params)
     return 0
 
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from ovsg.core.fusion import VoxelAccumulator
-from ovsg.ingestion.live import _MapState, stable_ids
+from ovsg.ingestion.live import _MapState, chunk_keys, merge_region, stable_ids, with_neighbours
 
 CAMERA = np.array([0.5, -0.25, 1.5])  # where the frames were seen from (fusion keeps it per voxel)
 
@@ -50,6 +50,44 @@ def test_ids_follow_the_voxels_objects_share() -> None:
 def test_a_first_map_numbers_its_objects_from_zero() -> None:
     ids, next_id = stable_ids(_MapState(), np.arange(10), np.array([0, 0, 1, 1, -1, 2, 2, 2, 1, 0]), 3)
     assert ids.tolist() == [0, 1, 2] and next_id == 3
+
+
+def test_an_update_resegments_the_touched_chunks_and_keeps_the_rest() -> None:
+    keys = np.arange(100, dtype=np.int64)
+    state = _MapState(keys=keys, ids=np.where(keys < 50, 5, 8), next_id=9)
+    new_keys = np.arange(120, dtype=np.int64)  # 100..119: new voxels
+    core, region = new_keys >= 80, new_keys >= 60  # touched chunks; with the ring around them
+    region_labels = np.full(60, -1)  # per point of the region (keys 60..119)
+    region_labels[:30] = 0  # 60..89: most of object 8, reaching into the core
+    region_labels[30:] = 1  # 90..119: the rest of 8 and the new voxels, one segment
+    region_labels[:5] = 2  # 60..64: a segment wholly in the ring (context only)
+    ids, next_id = merge_region(state, new_keys, core, region, region_labels, min_points=1)
+    assert (ids[:50] == 5).all() and (ids[50:80] == 8).all()  # outside the core: as published
+    assert (ids[80:90] == 8).all()  # the segment that shares most with 8 keeps its id
+    assert (ids[90:] == 9).all() and next_id == 10  # the other part gets a fresh one
+
+
+def test_an_object_left_with_a_few_points_outside_the_core_is_dropped() -> None:
+    keys = np.arange(100, dtype=np.int64)
+    state = _MapState(keys=keys, ids=np.where(keys < 60, 1, 2), next_id=3)
+    core = keys >= 58  # all of object 2 and two points of object 1, re-segmented as one
+    ids, next_id = merge_region(state, keys, core, core, np.zeros(42, dtype=np.int64), min_points=5)
+    assert (ids[:58] == 1).all() and (ids[58:] == 2).all() and next_id == 3  # 2 keeps its id
+    core = keys >= 2  # now all but two points of object 1 go to a segment that matches 1
+    ids, _ = merge_region(state, keys, core, core, np.where(keys[2:] < 60, 0, 1), min_points=5)
+    assert (ids[2:60] == 1).all() and (ids[60:] == 2).all() and (ids[:2] == 1).all()
+    state = _MapState(keys=keys, ids=np.where(keys < 20, 1, 2), next_id=3)
+    core = keys >= 3  # object 1's core part joins object 2's segment: 1 keeps only 3 points
+    ids, _ = merge_region(state, keys, core, core, np.zeros(97, dtype=np.int64), min_points=5)
+    assert (ids[:3] == -1).all() and (ids[3:] == 2).all()
+
+
+def test_chunk_neighbours_are_the_26_around() -> None:
+    chunk = chunk_keys(np.array([[0.1, 0.2, 0.3]]))
+    around = with_neighbours(chunk)
+    near = chunk_keys(np.array([[-0.4, 0.7, 0.9], [0.6, -0.4, -0.1]]))
+    far = chunk_keys(np.array([[1.1, 0.2, 0.3], [0.1, 0.2, -0.6]]))
+    assert len(around) == 27 and np.isin(near, around).all() and not np.isin(far, around).any()
 
 
 def test_the_frame_kernel_sums_as_the_numpy_reduction_does() -> None:

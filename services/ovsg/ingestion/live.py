@@ -57,6 +57,13 @@ log = logging.getLogger(__name__)
 
 IdleAction = Literal["finish", "fail"]
 STATS_EVERY_S = 0.25  # the reader refreshes the record's counts at most this often
+# A map update re-segments only the chunks (cubes of this size) the frames since the last update
+# touched, with a ring of one chunk around them for context: its cost follows what the camera saw
+# meanwhile, not the length of the sequence. Convex objects are at most ~1 m (segment_convex's
+# object_extent), so one 0.5 m ring holds the part of an object that reaches out of the touched chunks.
+CHUNK_M = 0.5
+_CHUNK_BITS = 21  # per axis in a packed chunk key
+_CHUNK_OFFSET = 1 << (_CHUNK_BITS - 1)
 
 
 @dataclass
@@ -79,6 +86,66 @@ class _MapState:
     thumbnails: dict[int, ViewRef] = field(default_factory=dict)  # view each stored thumbnail shows
 
 
+def chunk_keys(xyz: np.ndarray, size: float = CHUNK_M) -> np.ndarray:
+    """The packed key of the chunk (a cube of ``size`` metres) each point lies in."""
+    ijk = np.floor(np.asarray(xyz, dtype=np.float64) / size).astype(np.int64) + _CHUNK_OFFSET
+    return (ijk[:, 0] << (2 * _CHUNK_BITS)) | (ijk[:, 1] << _CHUNK_BITS) | ijk[:, 2]
+
+
+def with_neighbours(chunks: np.ndarray) -> np.ndarray:
+    """The chunks and the 26 around each, sorted and unique (packed keys add per axis: no axis
+    comes near its 21-bit limit at any real scene size)."""
+    steps = np.array([-1, 0, 1], dtype=np.int64)
+    offsets = (
+        (steps[:, None, None] << (2 * _CHUNK_BITS))
+        + (steps[None, :, None] << _CHUNK_BITS)
+        + steps[None, None, :]
+    ).ravel()
+    return np.unique((np.asarray(chunks, dtype=np.int64)[:, None] + offsets[None, :]).ravel())
+
+
+def previous_ids(state: _MapState, keys: np.ndarray) -> np.ndarray:
+    """Per voxel key of the new map, its stable id in the last published map (-1: new or unassigned)."""
+    if not len(state.keys):
+        return np.full(len(keys), -1, dtype=np.int64)
+    at = np.clip(np.searchsorted(state.keys, keys), 0, len(state.keys) - 1)
+    return np.where(state.keys[at] == keys, state.ids[at], -1)
+
+
+def merge_region(
+    state: _MapState,
+    keys: np.ndarray,
+    core: np.ndarray,
+    region: np.ndarray,
+    region_labels: np.ndarray,
+    min_points: int,
+) -> tuple[np.ndarray, int]:
+    """Per point of the new map its stable id (-1: none), and the next free id, when only
+    ``region`` (a mask: the touched chunks, ``core``, and the ring around them) was segmented anew
+    into ``region_labels`` (per region point, -1: none).
+
+    Points outside the core keep the ids they had. A new segment that reaches into the core gets
+    its id by ``stable_ids`` over all its points, the ring's included (they still carry the ids of
+    the objects the core's parts belong to), and gives it to its core points and to new voxels;
+    segments wholly in the ring are context only. An object left with fewer than ``min_points``
+    (its core part went to another object) is dropped."""
+    previous = previous_ids(state, keys)
+    labels = np.full(len(keys), -1, dtype=np.int64)
+    labels[region] = region_labels
+    in_core = np.unique(labels[core & (labels >= 0)])
+    reaching = np.full(int(labels.max(initial=-1)) + 1, -1, dtype=np.int64)
+    reaching[in_core] = np.arange(len(in_core))  # the segments reaching into the core, renumbered
+    labels = np.where(labels >= 0, reaching[np.maximum(labels, 0)], -1)
+    ids, next_id = stable_ids(state, keys, labels, len(in_core))
+    out = np.where(core, -1, previous)
+    take = (labels >= 0) & (core | (previous < 0))
+    out[take] = ids[labels[take]]
+    assigned = out >= 0
+    _, inverse, counts = np.unique(out[assigned], return_inverse=True, return_counts=True)
+    out[np.flatnonzero(assigned)[counts[inverse] < min_points]] = -1
+    return out, next_id
+
+
 def stable_ids(
     state: _MapState, keys: np.ndarray, labels: np.ndarray, n_segments: int
 ) -> tuple[np.ndarray, int]:
@@ -91,13 +158,15 @@ def stable_ids(
     out = np.full(n_segments, -1, dtype=np.int64)
     next_id = state.next_id
     if len(state.keys) and n_segments:
-        at = np.clip(np.searchsorted(state.keys, keys), 0, len(state.keys) - 1)
-        previous = np.where(state.keys[at] == keys, state.ids[at], -1)
+        previous = previous_ids(state, keys)
         both = (labels >= 0) & (previous >= 0)
         if both.any():
-            pairs, counts = np.unique(
-                np.stack([labels[both].astype(np.int64), previous[both]], axis=1), axis=0, return_counts=True
+            # (segment, previous id) pairs packed in one int64 (both < 2^31): a 1-D unique is
+            # several times faster than np.unique(axis=0).
+            packed, counts = np.unique(
+                (labels[both].astype(np.int64) << 32) | previous[both], return_counts=True
             )
+            pairs = np.stack([packed >> 32, packed & 0xFFFFFFFF], axis=1)
             # Best previous id per new segment and best new segment per previous id (ties: lower id).
             order = np.lexsort((pairs[:, 1], -counts, pairs[:, 0]))
             seg_sorted = pairs[order, 0]
@@ -148,6 +217,7 @@ class _Prepared:
     depth_path: Path
     frame: Frame
     reduced: ReducedFrame
+    chunks: np.ndarray  # the chunks (CHUNK_M) its voxels lie in
 
 
 class LiveSession:
@@ -183,10 +253,12 @@ class LiveSession:
         self.rejected = 0
         self.last_error: str | None = None
         self._fresh: list[tuple[int, Frame]] = []  # (fused position, frame) since the last update
-        self._lock = threading.Lock()  # accumulator, frame lists, _fresh
+        self._touched: list[np.ndarray] = []  # chunks the frames fused since the last update saw
+        self._lock = threading.Lock()  # accumulator, frame lists, _fresh, _touched
         self._map = _MapState()
         self._selection: _Selection | None = None
-        self._mapped = 0  # frames the published map covers
+        self._mapped = 0  # fused frames the published map covers
+        self._covered = 0  # frames received (keyframes or not) the published map covers
         self._n_objects = self._n_points = 0
         self._updates = 0
         self._update_seconds = 0.0
@@ -267,7 +339,8 @@ class LiveSession:
         frame = Frame(-1, color, depth, pose, self.K, self.K)
         world, rgb = backproject(frame, self.params.depth_trunc)
         reduced = self.acc.reduce(world, rgb, pose[:3, 3])
-        return _Prepared(live.meta.pose, color_path, depth_path, frame, reduced)
+        chunks = np.unique(chunk_keys(reduced.sums[:, :3] / reduced.counts[:, None]))
+        return _Prepared(live.meta.pose, color_path, depth_path, frame, reduced, chunks)
 
     def _integrate(self, prepared: _Prepared | str) -> None:
         """Put a prepared frame into the folder at the next position; fuse it if it is a keyframe on
@@ -292,6 +365,7 @@ class LiveSession:
             self.frame_ids.append(position)
             self._fresh.append((fused, frame))
             del self._fresh[: -self.config.views_frames]
+            self._touched.append(prepared.chunks)
 
     # -- map updates --------------------------------------------------------------------------------
     def _update_loop(self) -> None:
@@ -314,17 +388,54 @@ class LiveSession:
         with self._lock:
             cloud, keys = self.acc.snapshot(list(self.frame_ids))
             fresh, self._fresh = self._fresh, []
-            mapped = len(self.frame_ids)
-        if len(cloud.points) < self.params.knn + 1:
-            return
-        seg = stages.segment(cloud, self.params)
+            touched, self._touched = self._touched, []
+            mapped, covered = len(self.frame_ids), len(self.poses)
+        try:
+            if len(cloud.points) < self.params.knn + 1:
+                raise _TooSmall()
+            self._publish(t, cloud, keys, fresh, touched, mapped, covered)
+        except _TooSmall:
+            with self._lock:
+                self._touched[:0] = touched
+        except BaseException:
+            with self._lock:  # the next update segments these chunks instead
+                self._touched[:0] = touched
+            raise
+
+    def _segment_touched(self, cloud, keys: np.ndarray, touched: list[np.ndarray]) -> tuple[np.ndarray, int]:
+        """Stable id per point of the snapshot (-1: none) and the next free id: the chunks the new
+        frames touched re-segmented with a ring around them, the rest as last published."""
+        point_chunks = chunk_keys(cloud.points)
+        dirty = np.unique(np.concatenate(touched)) if touched else np.zeros(0, dtype=np.int64)
+        core = np.isin(point_chunks, dirty)
+        region = core | np.isin(point_chunks, with_neighbours(dirty))
+        if np.count_nonzero(region) < self.params.knn + 1:  # a handful of new points: left unassigned
+            return previous_ids(self._map, keys), self._map.next_id
+        sub = np.flatnonzero(region)
+        # The region as a cloud of its own (every per-point field cut; the block table is shared).
+        part = replace(
+            cloud,
+            points=cloud.points[sub],
+            colors=cloud.colors[sub],
+            view_dirs=cloud.view_dirs[sub],
+            block_of_point=cloud.block_of_point[sub],
+        )
+        seg = stages.segment(part, self.params)
+        return merge_region(self._map, keys, core, region, seg.labels, self.params.min_segment_points)
+
+    def _publish(self, t: float, cloud, keys, fresh, touched, mapped: int, covered: int) -> None:
+        point_ids, next_id = self._segment_touched(cloud, keys, touched)
+        t_segmented = time.perf_counter()
         self._give_way()
-        ids, next_id = stable_ids(self._map, keys, seg.labels, seg.n_segments)
+        # Objects numbered densely for the geometry and views; ``ids`` maps them to stable ids.
+        assigned = point_ids >= 0
+        ids, dense = np.unique(point_ids[assigned], return_inverse=True)
+        labels = np.full(len(point_ids), -1, dtype=np.int64)
+        labels[assigned] = dense
         if self._selection is None:
             self._selection = _Selection(self.encoder, self.params, self.store, self.config.prompt_template)
-        views, by_view = self._encode_views(cloud, seg.labels, ids, fresh)
-        point_ids = np.where(seg.labels >= 0, ids[np.maximum(seg.labels, 0)], -1)
-        geometry = stages.object_geometry(cloud.points, seg.labels, seg.n_segments)
+        views, by_view = self._encode_views(cloud, labels, ids, fresh)
+        geometry = stages.object_geometry(cloud.points, labels, len(ids))
         nodes, features, thumbs = self._objects(geometry, ids, by_view)
         out = {
             artifacts.OBJECTS: artifacts.encode_objects(nodes),
@@ -337,12 +448,18 @@ class LiveSession:
         # Only while live: a scene deleted or finished meanwhile keeps what it has.
         self.store.put_artifacts(self.scene_id, out, expect=SceneStatus.live)
         self._map = _MapState(keys, point_ids, next_id, self._map.thumbnails)
-        self._mapped = mapped
+        self._mapped, self._covered = mapped, covered
         self._n_objects, self._n_points = len(nodes), len(cloud.points)
         self._updates += 1
         self._update_seconds = time.perf_counter() - t
         log.debug(
-            "live scene %s: map of %d frames, %d objects, %d views", self.scene_id, mapped, len(nodes), views
+            "live scene %s: map of %d frames, %d objects, %d views in %.3f s (segmentation %.3f s)",
+            self.scene_id,
+            mapped,
+            len(nodes),
+            views,
+            self._update_seconds,
+            t_segmented - t,
         )
 
     def _give_way(self) -> None:
@@ -425,6 +542,7 @@ class LiveSession:
             "frames_integrated": len(self.poses),
             "frames_fused": len(self.frame_ids),
             "frames_mapped": self._mapped,
+            "frames_covered": self._covered,
             "frames_rejected": self.rejected,
             "n_objects": self._n_objects,
             "n_points": self._n_points,
@@ -477,6 +595,10 @@ class LiveSession:
 
 class LiveFailed(Exception):
     """The live scene ends failed (idle timeout, nothing to map); the message is its error."""
+
+
+class _TooSmall(Exception):
+    """The map has too few points to segment yet."""
 
 
 class _UpdateAbandoned(Exception):
