@@ -61,24 +61,25 @@ def test_an_update_resegments_the_touched_chunks_and_keeps_the_rest() -> None:
     region_labels[:30] = 0  # 60..89: most of object 8, reaching into the core
     region_labels[30:] = 1  # 90..119: the rest of 8 and the new voxels, one segment
     region_labels[:5] = 2  # 60..64: a segment wholly in the ring (context only)
-    ids, next_id = merge_region(state, new_keys, core, region, region_labels, min_points=1)
+    ids, next_id, settled = merge_region(state, new_keys, core, region, region_labels, min_points=1)
     assert (ids[:50] == 5).all() and (ids[50:80] == 8).all()  # outside the core: as published
     assert (ids[80:90] == 8).all()  # the segment that shares most with 8 keeps its id
     assert (ids[90:] == 9).all() and next_id == 10  # the other part gets a fresh one
+    assert settled.all()
 
 
 def test_an_object_left_with_a_few_points_outside_the_core_is_dropped() -> None:
     keys = np.arange(100, dtype=np.int64)
     state = _MapState(keys=keys, ids=np.where(keys < 60, 1, 2), next_id=3)
     core = keys >= 58  # all of object 2 and two points of object 1, re-segmented as one
-    ids, next_id = merge_region(state, keys, core, core, np.zeros(42, dtype=np.int64), min_points=5)
+    ids, next_id, _ = merge_region(state, keys, core, core, np.zeros(42, dtype=np.int64), min_points=5)
     assert (ids[:58] == 1).all() and (ids[58:] == 2).all() and next_id == 3  # 2 keeps its id
     core = keys >= 2  # now all but two points of object 1 go to a segment that matches 1
-    ids, _ = merge_region(state, keys, core, core, np.where(keys[2:] < 60, 0, 1), min_points=5)
+    ids, _, _ = merge_region(state, keys, core, core, np.where(keys[2:] < 60, 0, 1), min_points=5)
     assert (ids[2:60] == 1).all() and (ids[60:] == 2).all() and (ids[:2] == 1).all()
     state = _MapState(keys=keys, ids=np.where(keys < 20, 1, 2), next_id=3)
     core = keys >= 3  # object 1's core part joins object 2's segment: 1 keeps only 3 points
-    ids, _ = merge_region(state, keys, core, core, np.zeros(97, dtype=np.int64), min_points=5)
+    ids, _, _ = merge_region(state, keys, core, core, np.zeros(97, dtype=np.int64), min_points=5)
     assert (ids[:3] == -1).all() and (ids[3:] == 2).all()
 
 

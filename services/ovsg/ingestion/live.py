@@ -57,11 +57,14 @@ log = logging.getLogger(__name__)
 
 IdleAction = Literal["finish", "fail"]
 STATS_EVERY_S = 0.25  # the reader refreshes the record's counts at most this often
-# A map update re-segments only the chunks (cubes of this size) the frames since the last update
-# touched, with a ring of one chunk around them for context: its cost follows what the camera saw
+# A map update re-segments only the chunks (cubes of this size) that grew since they were last
+# segmented, with a ring of one chunk around them for context: its cost follows what the map gained
 # meanwhile, not the length of the sequence. Convex objects are at most ~1 m (segment_convex's
-# object_extent), so one 0.5 m ring holds the part of an object that reaches out of the touched chunks.
-CHUNK_M = 0.5
+# object_extent), so one 0.5 m ring holds the part of an object that reaches out of the grown chunks.
+CHUNK_M = 0.25
+# A chunk is re-segmented once it gained this many voxels since its last segmentation (a handful
+# of new voxels at the fringes, depth noise, would otherwise make every chunk in view dirty).
+NEW_VOXELS_PER_CHUNK = 25
 _CHUNK_BITS = 21  # per axis in a packed chunk key
 _CHUNK_OFFSET = 1 << (_CHUNK_BITS - 1)
 
@@ -104,12 +107,14 @@ def with_neighbours(chunks: np.ndarray) -> np.ndarray:
     return np.unique((np.asarray(chunks, dtype=np.int64)[:, None] + offsets[None, :]).ravel())
 
 
-def previous_ids(state: _MapState, keys: np.ndarray) -> np.ndarray:
-    """Per voxel key of the new map, its stable id in the last published map (-1: new or unassigned)."""
+def previous_ids(state: _MapState, keys: np.ndarray, known: bool = False) -> np.ndarray:
+    """Per voxel key of the new map, its stable id in the last map (-1: new or unassigned); with
+    ``known``, whether the last map had the voxel at all."""
     if not len(state.keys):
-        return np.full(len(keys), -1, dtype=np.int64)
+        return np.zeros(len(keys), dtype=bool) if known else np.full(len(keys), -1, dtype=np.int64)
     at = np.clip(np.searchsorted(state.keys, keys), 0, len(state.keys) - 1)
-    return np.where(state.keys[at] == keys, state.ids[at], -1)
+    found = state.keys[at] == keys
+    return found if known else np.where(found, state.ids[at], -1)
 
 
 def merge_region(
@@ -119,9 +124,10 @@ def merge_region(
     region: np.ndarray,
     region_labels: np.ndarray,
     min_points: int,
-) -> tuple[np.ndarray, int]:
-    """Per point of the new map its stable id (-1: none), and the next free id, when only
-    ``region`` (a mask: the touched chunks, ``core``, and the ring around them) was segmented anew
+) -> tuple[np.ndarray, int, np.ndarray]:
+    """Per point of the new map its stable id (-1: none), the next free id and which points are
+    settled (all but new voxels of the ring that no segment reaching the core took), when only
+    ``region`` (a mask: the grown chunks, ``core``, and the ring around them) was segmented anew
     into ``region_labels`` (per region point, -1: none).
 
     Points outside the core keep the ids they had. A new segment that reaches into the core gets
@@ -143,7 +149,8 @@ def merge_region(
     assigned = out >= 0
     _, inverse, counts = np.unique(out[assigned], return_inverse=True, return_counts=True)
     out[np.flatnonzero(assigned)[counts[inverse] < min_points]] = -1
-    return out, next_id
+    settled = core | take | previous_ids(state, keys, known=True)
+    return out, next_id, settled
 
 
 def stable_ids(
@@ -217,7 +224,6 @@ class _Prepared:
     depth_path: Path
     frame: Frame
     reduced: ReducedFrame
-    chunks: np.ndarray  # the chunks (CHUNK_M) its voxels lie in
 
 
 class LiveSession:
@@ -253,8 +259,7 @@ class LiveSession:
         self.rejected = 0
         self.last_error: str | None = None
         self._fresh: list[tuple[int, Frame]] = []  # (fused position, frame) since the last update
-        self._touched: list[np.ndarray] = []  # chunks the frames fused since the last update saw
-        self._lock = threading.Lock()  # accumulator, frame lists, _fresh, _touched
+        self._lock = threading.Lock()  # accumulator, frame lists, _fresh
         self._map = _MapState()
         self._selection: _Selection | None = None
         self._mapped = 0  # fused frames the published map covers
@@ -339,8 +344,7 @@ class LiveSession:
         frame = Frame(-1, color, depth, pose, self.K, self.K)
         world, rgb = backproject(frame, self.params.depth_trunc)
         reduced = self.acc.reduce(world, rgb, pose[:3, 3])
-        chunks = np.unique(chunk_keys(reduced.sums[:, :3] / reduced.counts[:, None]))
-        return _Prepared(live.meta.pose, color_path, depth_path, frame, reduced, chunks)
+        return _Prepared(live.meta.pose, color_path, depth_path, frame, reduced)
 
     def _integrate(self, prepared: _Prepared | str) -> None:
         """Put a prepared frame into the folder at the next position; fuse it if it is a keyframe on
@@ -365,7 +369,6 @@ class LiveSession:
             self.frame_ids.append(position)
             self._fresh.append((fused, frame))
             del self._fresh[: -self.config.views_frames]
-            self._touched.append(prepared.chunks)
 
     # -- map updates --------------------------------------------------------------------------------
     def _update_loop(self) -> None:
@@ -388,29 +391,22 @@ class LiveSession:
         with self._lock:
             cloud, keys = self.acc.snapshot(list(self.frame_ids))
             fresh, self._fresh = self._fresh, []
-            touched, self._touched = self._touched, []
             mapped, covered = len(self.frame_ids), len(self.poses)
-        try:
-            if len(cloud.points) < self.params.knn + 1:
-                raise _TooSmall()
-            self._publish(t, cloud, keys, fresh, touched, mapped, covered)
-        except _TooSmall:
-            with self._lock:
-                self._touched[:0] = touched
-        except BaseException:
-            with self._lock:  # the next update segments these chunks instead
-                self._touched[:0] = touched
-            raise
+        if len(cloud.points) >= self.params.knn + 1:
+            self._publish(t, cloud, keys, fresh, mapped, covered)
 
-    def _segment_touched(self, cloud, keys: np.ndarray, touched: list[np.ndarray]) -> tuple[np.ndarray, int]:
-        """Stable id per point of the snapshot (-1: none) and the next free id: the chunks the new
-        frames touched re-segmented with a ring around them, the rest as last published."""
+    def _segment_grown(self, cloud, keys: np.ndarray) -> tuple[np.ndarray, int, np.ndarray]:
+        """Stable id per point of the snapshot (-1: none), the next free id, and which points the
+        next update treats as known: the chunks that gained NEW_VOXELS_PER_CHUNK voxels since they
+        were last segmented are segmented anew with a ring around them, the rest is as published."""
         point_chunks = chunk_keys(cloud.points)
-        dirty = np.unique(np.concatenate(touched)) if touched else np.zeros(0, dtype=np.int64)
-        core = np.isin(point_chunks, dirty)
-        region = core | np.isin(point_chunks, with_neighbours(dirty))
-        if np.count_nonzero(region) < self.params.knn + 1:  # a handful of new points: left unassigned
-            return previous_ids(self._map, keys), self._map.next_id
+        known = previous_ids(self._map, keys, known=True)
+        chunks, gained = np.unique(point_chunks[~known], return_counts=True)
+        grown = chunks[gained >= NEW_VOXELS_PER_CHUNK]
+        core = np.isin(point_chunks, grown)
+        region = core | np.isin(point_chunks, with_neighbours(grown))
+        if np.count_nonzero(core) == 0 or np.count_nonzero(region) < self.params.knn + 1:
+            return previous_ids(self._map, keys), self._map.next_id, known
         sub = np.flatnonzero(region)
         # The region as a cloud of its own (every per-point field cut; the block table is shared).
         part = replace(
@@ -421,10 +417,11 @@ class LiveSession:
             block_of_point=cloud.block_of_point[sub],
         )
         seg = stages.segment(part, self.params)
+        log.debug("live scene %s: re-segmented %d of %d points", self.scene_id, len(sub), len(keys))
         return merge_region(self._map, keys, core, region, seg.labels, self.params.min_segment_points)
 
-    def _publish(self, t: float, cloud, keys, fresh, touched, mapped: int, covered: int) -> None:
-        point_ids, next_id = self._segment_touched(cloud, keys, touched)
+    def _publish(self, t: float, cloud, keys, fresh, mapped: int, covered: int) -> None:
+        point_ids, next_id, settled = self._segment_grown(cloud, keys)
         t_segmented = time.perf_counter()
         self._give_way()
         # Objects numbered densely for the geometry and views; ``ids`` maps them to stable ids.
@@ -447,7 +444,8 @@ class LiveSession:
         }
         # Only while live: a scene deleted or finished meanwhile keeps what it has.
         self.store.put_artifacts(self.scene_id, out, expect=SceneStatus.live)
-        self._map = _MapState(keys, point_ids, next_id, self._map.thumbnails)
+        # New voxels not segmented yet stay out of the state: they count towards their chunk's growth.
+        self._map = _MapState(keys[settled], point_ids[settled], next_id, self._map.thumbnails)
         self._mapped, self._covered = mapped, covered
         self._n_objects, self._n_points = len(nodes), len(cloud.points)
         self._updates += 1
@@ -595,10 +593,6 @@ class LiveSession:
 
 class LiveFailed(Exception):
     """The live scene ends failed (idle timeout, nothing to map); the message is its error."""
-
-
-class _TooSmall(Exception):
-    """The map has too few points to segment yet."""
 
 
 class _UpdateAbandoned(Exception):
