@@ -104,6 +104,31 @@ def test_live_scene_answers_while_it_grows_and_ends_as_its_upload(serve, room, t
     assert client.graph(live.id)["edges"] == client.graph(upload["id"])["edges"]
 
 
+def test_only_keyframes_are_decoded_and_a_broken_one_is_skipped(serve, room, tmp_path) -> None:
+    """A repeated frame (the camera did not move: no keyframe) goes to the folder undecoded, so
+    even a broken body of one is kept, as an upload keeps it; a keyframe whose body is broken (its
+    headers pass the query service's checks) is skipped and the choice is made again for the
+    frames read with it; the scene ends as the upload of the rest."""
+    client, (scene, frames) = serve, room
+    camera = intrinsics(scene)
+    broken = replace(frames[3], depth=frames[3].depth[: len(frames[3].depth) // 2])
+    broken_repeat = replace(broken)  # the same bytes, after frames[3]: not a keyframe
+    sent = [frames[0], frames[0], frames[1], frames[2], broken, frames[3], broken_repeat, *frames[4:10]]
+    live = client.live_scene(camera, params=E2E_PARAMS)
+    assert live.send_frames(sent)["accepted"] == len(sent)  # one request: read together
+    record = wait_for(client, live.id, lambda r: r["stats"].get("frames_integrated") == len(sent) - 1)
+    stats = record["stats"]
+    assert stats["frames_rejected"] == 1 and stats["frames_fused"] == 10, stats
+    assert "frame 4 of the stream" in record["error"], record
+    final = live.finish(wait=True, timeout=300)
+    assert final["status"] == "ready" and final["stats"]["frames_integrated"] == len(sent) - 1, final
+    assert final["stats"]["n_frames"] == 10, final  # the keyframes, as the upload's
+    kept = [f for f in sent if f is not broken]
+    upload = client.upload(write_replica_folder(kept, camera, tmp_path / "kept"), params=E2E_PARAMS)
+    assert client.wait(upload["id"], timeout=300)["status"] == "ready"
+    assert_same_scene(client, live.id, upload["id"])
+
+
 def test_bad_frames_are_refused_by_name_and_the_scene_goes_on(serve, room) -> None:
     client, (scene, frames) = serve, room
     live = client.live_scene(intrinsics(scene), params=E2E_PARAMS)

@@ -20,6 +20,7 @@ upload of the same frames would.
 from __future__ import annotations
 
 import contextlib
+import copy
 import json
 import logging
 import os
@@ -294,9 +295,7 @@ class LiveSession:
                         self._on_idle()
                     continue
                 last_frame = time.monotonic()
-                frames = [e.frame for e in entries if e.frame is not None]
-                for prepared in self._pool.map(self._prepare, frames):  # in order
-                    self._integrate(prepared)
+                self._take([e.frame for e in entries if e.frame is not None])
                 if time.monotonic() - self._stats_at >= STATS_EVERY_S:
                     self._write_stats()
                 after = entries[-1].id
@@ -321,8 +320,8 @@ class LiveSession:
 
     # -- per frame ----------------------------------------------------------------------------------
     def _prepare(self, live: LiveFrame) -> _Prepared | str:
-        """Decode, back-project and voxel-reduce one frame (threads run this for the frames read
-        together); the error message for a frame the worker cannot use."""
+        """Decode, back-project and voxel-reduce one frame to fuse (threads run this for the frames
+        read together); the error message for a frame the worker cannot use."""
         ext = ".jpg" if live.color[:2] == b"\xff\xd8" else ".png"
         token = uuid.uuid4().hex
         color_path = self.folder / f"incoming-{token}-color{ext}"
@@ -346,22 +345,69 @@ class LiveSession:
         reduced = self.acc.reduce(world, rgb, pose[:3, 3])
         return _Prepared(live.meta.pose, color_path, depth_path, frame, reduced)
 
-    def _integrate(self, prepared: _Prepared | str) -> None:
-        """Put a prepared frame into the folder at the next position; fuse it if it is a keyframe on
-        the stride."""
+    def _plan(self, frames: list[LiveFrame]) -> list[stages.KeyframeGate | None]:
+        """Per frame, whether it is fused: the upload's frame choice (stages.select_frames: every
+        ``stride``-th position, then the keyframe test), decided from the poses alone; for a fused
+        frame, the keyframe gate once it is taken (None: not fused)."""
+        gate, position, out = copy.copy(self._keyframes), len(self.poses), []
+        for live in frames:
+            pose = np.array(live.meta.pose, dtype=np.float64).reshape(4, 4)
+            fused = position % self.params.stride == 0 and gate.keep(pose)
+            out.append(gate if fused else None)
+            if fused:
+                gate = copy.copy(gate)
+            position += 1
+        return out
+
+    def _take(self, frames: list[LiveFrame]) -> None:
+        """Integrate frames read together, in order. Only the frames to fuse are decoded, on the
+        pool, in parallel; the others go to the folder as sent (an upload of the folder never
+        decodes them either). A fused frame whose body is broken is skipped: it takes no position,
+        so the choice is made again for the frames after it."""
+        while frames:
+            plan = self._plan(frames)
+            jobs = [
+                self._pool.submit(self._prepare, f) if g else None for f, g in zip(frames, plan, strict=True)
+            ]
+            for k, (live, gate, job) in enumerate(zip(frames, plan, jobs, strict=True)):
+                if job is None:
+                    self._keep_unfused(live)
+                    continue
+                prepared = job.result()
+                if isinstance(prepared, str):
+                    self._reject(prepared)
+                    for later in jobs[k + 1 :]:  # decoded on a choice that no longer holds
+                        if later is not None and isinstance(done := later.result(), _Prepared):
+                            done.color_path.unlink()
+                            done.depth_path.unlink()
+                    frames = frames[k + 1 :]
+                    break
+                assert gate is not None
+                self._keyframes = gate
+                self._fuse(prepared)
+            else:
+                return
+
+    def _reject(self, message: str) -> None:
+        self.rejected += 1
+        self.last_error = f"frame {len(self.poses) + self.rejected - 1} of the stream: {message}"
+        log.warning("live scene %s: frame skipped: %s", self.scene_id, self.last_error)
+
+    def _keep_unfused(self, live: LiveFrame) -> None:
+        """A frame off the stride or not a keyframe: into the folder at the next position only."""
         position = len(self.poses)
-        if isinstance(prepared, str):
-            self.rejected += 1
-            self.last_error = f"frame {position + self.rejected - 1} of the stream: {prepared}"
-            log.warning("live scene %s: frame skipped: %s", self.scene_id, self.last_error)
-            return
+        ext = ".jpg" if live.color[:2] == b"\xff\xd8" else ".png"
+        (self.folder / "results" / f"frame{position:06d}{ext}").write_bytes(live.color)
+        (self.folder / "results" / f"depth{position:06d}.png").write_bytes(live.depth)
+        self.poses.append(live.meta.pose)
+
+    def _fuse(self, prepared: _Prepared) -> None:
+        """A decoded frame into the folder at the next position and into the voxel grid."""
+        position = len(self.poses)
         ext = prepared.color_path.suffix
         prepared.color_path.rename(self.folder / "results" / f"frame{position:06d}{ext}")
         prepared.depth_path.rename(self.folder / "results" / f"depth{position:06d}.png")
         self.poses.append(prepared.pose)
-        # The upload's frame choice (stages.select_frames), decided as the frames come.
-        if position % self.params.stride or not self._keyframes.keep(prepared.frame.world_T_camera):
-            return
         frame = replace(prepared.frame, index=position)
         with self._lock:
             fused = len(self.frame_ids)
@@ -372,6 +418,10 @@ class LiveSession:
 
     # -- map updates --------------------------------------------------------------------------------
     def _update_loop(self) -> None:
+        try:  # the prompts' embeddings before the first frame comes, not in the first map's delay
+            self._selection = _Selection(self.encoder, self.params, self.store, self.config.prompt_template)
+        except OvsgError as e:  # e.g. an encoder replica down: the first update tries again
+            log.warning("live scene %s: prompts not encoded yet: %s", self.scene_id, e.message)
         while not self._stop_updates.is_set():
             started = time.monotonic()
             try:
