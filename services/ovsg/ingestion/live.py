@@ -4,11 +4,14 @@ upload (docs/live.md).
 One ``LiveSession`` per live scene, run by the ``LiveWorker`` that holds the scene's job. It reads
 the scene's frame log (``ovsg.common.frames``) in order and, per frame:
 
+- decides from its pose whether it is fused (the upload's stride and keyframe choice),
 - writes it to a scratch folder in the Replica layout (so the folder *is* an upload of the frames),
-- decodes and fuses it into the running voxel grid (``VoxelAccumulator.add``: constant cost per frame).
+- if fused, decodes it and folds it into the running voxel grid (``VoxelAccumulator``: constant
+  cost per frame); the other frames are never decoded.
 
-Beside it an updater thread publishes the map every ``update_s`` while frames come: it segments a
-snapshot of the grid, keeps object ids stable by matching the new segments to the last map's by the
+Beside it an updater thread publishes the map every ``update_s`` while frames come: on a snapshot
+of the grid it segments again only the chunks that grew since their last segmentation (with a ring
+around them), keeps object ids stable by matching the new segments to the last map's by the
 voxels they share, associates views in the frames that arrived since (at most ``views_frames`` of
 them: bounded work per update), encodes their crops and feeds them to an incremental min-entropy
 selection (``core.strategies``), and writes objects, features, point cloud and thumbnails with
