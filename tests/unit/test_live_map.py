@@ -84,10 +84,10 @@ def test_an_object_left_with_a_few_points_outside_the_core_is_dropped() -> None:
 
 
 def test_chunk_neighbours_are_the_26_around() -> None:
-    chunk = chunk_keys(np.array([[0.1, 0.2, 0.3]]))
+    chunk = chunk_keys(np.array([[0.1, 0.2, 0.3]]), 0.5)
     around = with_neighbours(chunk)
-    near = chunk_keys(np.array([[-0.4, 0.7, 0.9], [0.6, -0.4, -0.1]]))
-    far = chunk_keys(np.array([[1.1, 0.2, 0.3], [0.1, 0.2, -0.6]]))
+    near = chunk_keys(np.array([[-0.4, 0.7, 0.9], [0.6, -0.4, -0.1]]), 0.5)
+    far = chunk_keys(np.array([[1.1, 0.2, 0.3], [0.1, 0.2, -0.6]]), 0.5)
     assert len(around) == 27 and np.isin(near, around).all() and not np.isin(far, around).any()
 
 

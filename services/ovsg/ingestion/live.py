@@ -61,6 +61,7 @@ log = logging.getLogger(__name__)
 
 IdleAction = Literal["finish", "fail"]
 STATS_EVERY_S = 0.25  # the reader refreshes the record's counts at most this often
+READ_FRAMES = 8  # frames the reader takes from the log at a time (decoded together on the pool)
 # A map update re-segments only the chunks (cubes of this size) that grew since they were last
 # segmented, with a ring of one chunk around them for context: its cost follows what the map gained
 # meanwhile, not the length of the sequence. Convex objects are at most ~1 m (segment_convex's
@@ -290,7 +291,7 @@ class LiveSession:
             while True:
                 if self.cancel.is_set():
                     raise SceneCancelled(f"live scene {self.scene_id} handed back: the worker is stopping")
-                entries = self.frames.read(self.scene_id, after, count=8, block_ms=200)
+                entries = self.frames.read(self.scene_id, after, count=READ_FRAMES, block_ms=200)
                 if not entries:
                     if self.store.get_scene(self.scene_id) is None:
                         raise _Deleted()
@@ -410,12 +411,12 @@ class LiveSession:
         ext = prepared.color_path.suffix
         prepared.color_path.rename(self.folder / "results" / f"frame{position:06d}{ext}")
         prepared.depth_path.rename(self.folder / "results" / f"depth{position:06d}.png")
-        self.poses.append(prepared.pose)
         frame = replace(prepared.frame, index=position)
         with self._lock:
             fused = len(self.frame_ids)
             self.acc.add_reduced(fused, prepared.reduced)
             self.frame_ids.append(position)
+            self.poses.append(prepared.pose)  # after frame_ids: live_stats reads them the other way
             self._fresh.append((fused, frame))
             del self._fresh[: -self.config.views_frames]
 
@@ -437,7 +438,16 @@ class LiveSession:
                 log.warning("live scene %s: map update failed: %s", self.scene_id, e.message)
             except Exception:
                 log.exception("live scene %s: map update failed", self.scene_id)
-            self._stop_updates.wait(max(0.0, self.config.update_s - (time.monotonic() - started)))
+            took = time.monotonic() - started
+            rest = self.config.update_s - took
+            if self._reader_behind():  # the mapping must keep up; the map may lag and catch up
+                rest = max(rest, took)  # so the updates take at most half the time meanwhile
+            self._stop_updates.wait(max(0.0, rest))
+
+    def _reader_behind(self) -> bool:
+        """More frames wait in the log than the reader takes at a time."""
+        waiting = self.frames.received(self.scene_id) - len(self.poses) - self.rejected
+        return waiting > READ_FRAMES
 
     def _update(self) -> None:
         t = time.perf_counter()
@@ -448,10 +458,11 @@ class LiveSession:
         if len(cloud.points) >= self.params.knn + 1:
             self._publish(t, cloud, keys, fresh, mapped, covered)
 
-    def _segment_grown(self, cloud, keys: np.ndarray) -> tuple[np.ndarray, int, np.ndarray]:
-        """Stable id per point of the snapshot (-1: none), the next free id, and which points the
-        next update treats as known: the chunks that gained NEW_VOXELS_PER_CHUNK voxels since they
-        were last segmented are segmented anew with a ring around them, the rest is as published."""
+    def _segment_grown(self, cloud, keys: np.ndarray) -> tuple[np.ndarray, int, np.ndarray, np.ndarray]:
+        """Stable id per point of the snapshot (-1: none), the next free id, which points the next
+        update treats as known, and which were segmented anew (the core). The chunks that gained
+        NEW_VOXELS_PER_CHUNK voxels since they were last segmented are segmented anew with a ring
+        around them; the rest is as published."""
         point_chunks = chunk_keys(cloud.points)
         known = previous_ids(self._map, keys, known=True)
         chunks, gained = np.unique(point_chunks[~known], return_counts=True)
@@ -459,7 +470,7 @@ class LiveSession:
         core = np.isin(point_chunks, grown)
         region = core | np.isin(point_chunks, with_neighbours(grown))
         if np.count_nonzero(core) == 0 or np.count_nonzero(region) < self.params.knn + 1:
-            return previous_ids(self._map, keys), self._map.next_id, known
+            return previous_ids(self._map, keys), self._map.next_id, known, np.zeros(len(keys), dtype=bool)
         sub = np.flatnonzero(region)
         # The region as a cloud of its own (every per-point field cut; the block table is shared).
         part = replace(
@@ -471,10 +482,13 @@ class LiveSession:
         )
         seg = stages.segment(part, self.params)
         log.debug("live scene %s: re-segmented %d of %d points", self.scene_id, len(sub), len(keys))
-        return merge_region(self._map, keys, core, region, seg.labels, self.params.min_segment_points)
+        ids, next_id, settled = merge_region(
+            self._map, keys, core, region, seg.labels, self.params.min_segment_points
+        )
+        return ids, next_id, settled, core
 
     def _publish(self, t: float, cloud, keys, fresh, mapped: int, covered: int) -> None:
-        point_ids, next_id, settled = self._segment_grown(cloud, keys)
+        point_ids, next_id, settled, core = self._segment_grown(cloud, keys)
         t_segmented = time.perf_counter()
         self._give_way()
         # Objects numbered densely for the geometry and views; ``ids`` maps them to stable ids.
@@ -484,7 +498,13 @@ class LiveSession:
         labels[assigned] = dense
         if self._selection is None:
             self._selection = _Selection(self.encoder, self.params, self.store, self.config.prompt_template)
-        views, by_view = self._encode_views(cloud, labels, ids, fresh)
+        # Views only of the objects this update changed (segmented anew) or that have none yet:
+        # an unchanged object keeps its best view, and the encoding follows what the map gained.
+        changed = np.isin(ids, point_ids[core]) | np.array(
+            [self._selection.accumulator.result(int(i)) is None for i in ids], dtype=bool
+        )
+        view_labels = np.where(labels >= 0, np.where(changed[np.maximum(labels, 0)], labels, -1), -1)
+        views, by_view = self._encode_views(cloud, view_labels, ids, fresh)
         geometry = stages.object_geometry(cloud.points, labels, len(ids))
         nodes, features, thumbs = self._objects(geometry, ids, by_view)
         out = {
@@ -588,12 +608,17 @@ class LiveSession:
         return nodes, features.astype(np.float32), thumbs
 
     def live_stats(self) -> dict:
+        integrated = len(self.poses)  # first: a fused frame is in frame_ids before it is in poses
+        fused = len(self.frame_ids)
+        # A frame that is not fused adds nothing to the map: once the map covers every fused
+        # frame, it covers every frame integrated so far.
+        covered = integrated if fused and self._mapped == fused else self._covered
         return {
             "frames_received": self.frames.received(self.scene_id),
-            "frames_integrated": len(self.poses),
-            "frames_fused": len(self.frame_ids),
+            "frames_integrated": integrated,
+            "frames_fused": fused,
             "frames_mapped": self._mapped,
-            "frames_covered": self._covered,
+            "frames_covered": covered,
             "frames_rejected": self.rejected,
             "n_objects": self._n_objects,
             "n_points": self._n_points,
