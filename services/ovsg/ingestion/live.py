@@ -62,6 +62,7 @@ log = logging.getLogger(__name__)
 IdleAction = Literal["finish", "fail"]
 STATS_EVERY_S = 0.25  # the reader refreshes the record's counts at most this often
 READ_FRAMES = 8  # frames the reader takes from the log at a time (decoded together on the pool)
+BEHIND_READS = 4  # more frames than this many reads waiting: map updates give way to the reader
 # A map update re-segments only the chunks (cubes of this size) that grew since they were last
 # segmented, with a ring of one chunk around them for context: its cost follows what the map gained
 # meanwhile, not the length of the sequence. Convex objects are at most ~1 m (segment_convex's
@@ -445,9 +446,10 @@ class LiveSession:
             self._stop_updates.wait(max(0.0, rest))
 
     def _reader_behind(self) -> bool:
-        """More frames wait in the log than the reader takes at a time."""
+        """More frames wait in the log than BEHIND_READS reads take: a burst (or a reader that
+        cannot keep up), not the jitter of a stream that it keeps up with."""
         waiting = self.frames.received(self.scene_id) - len(self.poses) - self.rejected
-        return waiting > READ_FRAMES
+        return waiting > BEHIND_READS * READ_FRAMES
 
     def _update(self) -> None:
         t = time.perf_counter()
