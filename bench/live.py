@@ -5,16 +5,18 @@ soon a frame's objects answer queries, and the finished scene against the upload
 dataset's own files (JPEG colour, millimetre depth PNG). Per model:
 
 1. sustained mapping rate: every frame sent as fast as the server takes it (4 per request); frames/s
-   = frames / time until the worker has fused them all (target >= 15 frames/s; encoding may lag);
+   = frames / time until the worker has integrated them all (read, and fused if chosen; target
+   >= 15 frames/s; encoding may lag);
 2. delay at --fps (15): a sender holds the rate, a poller reads the scene record every 20 ms; a
    frame's delay is from its 202 until the published map covers it (``stats.frames_covered``), i.e.
    its objects answer queries (median, p95; target <= 2 s with probe-color). Also whether mapping
-   kept up (frames fused when the last frame was sent);
+   kept up (frames integrated when the last frame was sent);
 3. the peer: the upload of the same frames as an archive (seconds to ready), and the finished live
    scene compared with it: same objects (ids, points, labels) and, with probe-color, the same top
    hit for every colour query.
 
     OMP_NUM_THREADS=1 python bench/live.py [--frames 150] [--models probe-color random:ViT-B-32]
+        [--keyframes every|default]   (every: each frame fused, the hard case; default: SceneParams')
 """
 
 from __future__ import annotations

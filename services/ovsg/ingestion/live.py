@@ -65,8 +65,9 @@ READ_FRAMES = 8  # frames the reader takes from the log at a time (decoded toget
 BEHIND_READS = 4  # more frames than this many reads waiting: map updates give way to the reader
 # A map update re-segments only the chunks (cubes of this size) that grew since they were last
 # segmented, with a ring of one chunk around them for context: its cost follows what the map gained
-# meanwhile, not the length of the sequence. Convex objects are at most ~1 m (segment_convex's
-# object_extent), so one 0.5 m ring holds the part of an object that reaches out of the grown chunks.
+# meanwhile, not the length of the sequence. An object reaching further out keeps its id there: the
+# part segmented anew is matched to it by the voxels they share (merge_region). 0.25 m: on the
+# redkitchen frames 0.5 m chunks re-segmented 85-100 % of the map at every update, 0.25 m 40-85 %.
 CHUNK_M = 0.25
 # A chunk is re-segmented once it gained this many voxels since its last segmentation (a handful
 # of new voxels at the fringes, depth noise, would otherwise make every chunk in view dirty).
