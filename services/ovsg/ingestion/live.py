@@ -297,6 +297,8 @@ class LiveSession:
                 if not entries:
                     if self.store.get_scene(self.scene_id) is None:
                         raise _Deleted()
+                    # The last frames' counts now, not when the map update in flight ends.
+                    self._write_stats()
                     if time.monotonic() - last_frame > self.config.idle_s:
                         self._on_idle()
                     continue
