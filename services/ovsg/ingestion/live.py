@@ -4,11 +4,14 @@ upload (docs/live.md).
 One ``LiveSession`` per live scene, run by the ``LiveWorker`` that holds the scene's job. It reads
 the scene's frame log (``ovsg.common.frames``) in order and, per frame:
 
+- decides from its pose whether it is fused (the upload's stride and keyframe choice),
 - writes it to a scratch folder in the Replica layout (so the folder *is* an upload of the frames),
-- decodes and fuses it into the running voxel grid (``VoxelAccumulator.add``: constant cost per frame).
+- if fused, decodes it and folds it into the running voxel grid (``VoxelAccumulator``: constant
+  cost per frame); the other frames are never decoded.
 
-Beside it an updater thread publishes the map every ``update_s`` while frames come: it segments a
-snapshot of the grid, keeps object ids stable by matching the new segments to the last map's by the
+Beside it an updater thread publishes the map every ``update_s`` while frames come: on a snapshot
+of the grid it segments again only the chunks that grew since their last segmentation (with a ring
+around them), keeps object ids stable by matching the new segments to the last map's by the
 voxels they share, associates views in the frames that arrived since (at most ``views_frames`` of
 them: bounded work per update), encodes their crops and feeds them to an incremental min-entropy
 selection (``core.strategies``), and writes objects, features, point cloud and thumbnails with
@@ -20,6 +23,7 @@ upload of the same frames would.
 from __future__ import annotations
 
 import contextlib
+import copy
 import json
 import logging
 import os
@@ -57,6 +61,19 @@ log = logging.getLogger(__name__)
 
 IdleAction = Literal["finish", "fail"]
 STATS_EVERY_S = 0.25  # the reader refreshes the record's counts at most this often
+READ_FRAMES = 8  # frames the reader takes from the log at a time (decoded together on the pool)
+BEHIND_READS = 4  # more frames than this many reads waiting: map updates give way to the reader
+# A map update re-segments only the chunks (cubes of this size) that grew since they were last
+# segmented, with a ring of one chunk around them for context: its cost follows what the map gained
+# meanwhile, not the length of the sequence. An object reaching further out keeps its id there: the
+# part segmented anew is matched to it by the voxels they share (merge_region). 0.25 m: on the
+# redkitchen frames 0.5 m chunks re-segmented 85-100 % of the map at every update, 0.25 m 40-85 %.
+CHUNK_M = 0.25
+# A chunk is re-segmented once it gained this many voxels since its last segmentation (a handful
+# of new voxels at the fringes, depth noise, would otherwise make every chunk in view dirty).
+NEW_VOXELS_PER_CHUNK = 25
+_CHUNK_BITS = 21  # per axis in a packed chunk key
+_CHUNK_OFFSET = 1 << (_CHUNK_BITS - 1)
 
 
 @dataclass
@@ -79,6 +96,70 @@ class _MapState:
     thumbnails: dict[int, ViewRef] = field(default_factory=dict)  # view each stored thumbnail shows
 
 
+def chunk_keys(xyz: np.ndarray, size: float = CHUNK_M) -> np.ndarray:
+    """The packed key of the chunk (a cube of ``size`` metres) each point lies in."""
+    ijk = np.floor(np.asarray(xyz, dtype=np.float64) / size).astype(np.int64) + _CHUNK_OFFSET
+    return (ijk[:, 0] << (2 * _CHUNK_BITS)) | (ijk[:, 1] << _CHUNK_BITS) | ijk[:, 2]
+
+
+def with_neighbours(chunks: np.ndarray) -> np.ndarray:
+    """The chunks and the 26 around each, sorted and unique (packed keys add per axis: no axis
+    comes near its 21-bit limit at any real scene size)."""
+    steps = np.array([-1, 0, 1], dtype=np.int64)
+    offsets = (
+        (steps[:, None, None] << (2 * _CHUNK_BITS))
+        + (steps[None, :, None] << _CHUNK_BITS)
+        + steps[None, None, :]
+    ).ravel()
+    return np.unique((np.asarray(chunks, dtype=np.int64)[:, None] + offsets[None, :]).ravel())
+
+
+def previous_ids(state: _MapState, keys: np.ndarray, known: bool = False) -> np.ndarray:
+    """Per voxel key of the new map, its stable id in the last map (-1: new or unassigned); with
+    ``known``, whether the last map had the voxel at all."""
+    if not len(state.keys):
+        return np.zeros(len(keys), dtype=bool) if known else np.full(len(keys), -1, dtype=np.int64)
+    at = np.clip(np.searchsorted(state.keys, keys), 0, len(state.keys) - 1)
+    found = state.keys[at] == keys
+    return found if known else np.where(found, state.ids[at], -1)
+
+
+def merge_region(
+    state: _MapState,
+    keys: np.ndarray,
+    core: np.ndarray,
+    region: np.ndarray,
+    region_labels: np.ndarray,
+    min_points: int,
+) -> tuple[np.ndarray, int, np.ndarray]:
+    """Per point of the new map its stable id (-1: none), the next free id and which points are
+    settled (all but new voxels of the ring that no segment reaching the core took), when only
+    ``region`` (a mask: the grown chunks, ``core``, and the ring around them) was segmented anew
+    into ``region_labels`` (per region point, -1: none).
+
+    Points outside the core keep the ids they had. A new segment that reaches into the core gets
+    its id by ``stable_ids`` over all its points, the ring's included (they still carry the ids of
+    the objects the core's parts belong to), and gives it to its core points and to new voxels;
+    segments wholly in the ring are context only. An object left with fewer than ``min_points``
+    (its core part went to another object) is dropped."""
+    previous = previous_ids(state, keys)
+    labels = np.full(len(keys), -1, dtype=np.int64)
+    labels[region] = region_labels
+    in_core = np.unique(labels[core & (labels >= 0)])
+    reaching = np.full(int(labels.max(initial=-1)) + 1, -1, dtype=np.int64)
+    reaching[in_core] = np.arange(len(in_core))  # the segments reaching into the core, renumbered
+    labels = np.where(labels >= 0, reaching[np.maximum(labels, 0)], -1)
+    ids, next_id = stable_ids(state, keys, labels, len(in_core))
+    out = np.where(core, -1, previous)
+    take = (labels >= 0) & (core | (previous < 0))
+    out[take] = ids[labels[take]]
+    assigned = out >= 0
+    _, inverse, counts = np.unique(out[assigned], return_inverse=True, return_counts=True)
+    out[np.flatnonzero(assigned)[counts[inverse] < min_points]] = -1
+    settled = core | take | previous_ids(state, keys, known=True)
+    return out, next_id, settled
+
+
 def stable_ids(
     state: _MapState, keys: np.ndarray, labels: np.ndarray, n_segments: int
 ) -> tuple[np.ndarray, int]:
@@ -91,13 +172,15 @@ def stable_ids(
     out = np.full(n_segments, -1, dtype=np.int64)
     next_id = state.next_id
     if len(state.keys) and n_segments:
-        at = np.clip(np.searchsorted(state.keys, keys), 0, len(state.keys) - 1)
-        previous = np.where(state.keys[at] == keys, state.ids[at], -1)
+        previous = previous_ids(state, keys)
         both = (labels >= 0) & (previous >= 0)
         if both.any():
-            pairs, counts = np.unique(
-                np.stack([labels[both].astype(np.int64), previous[both]], axis=1), axis=0, return_counts=True
+            # (segment, previous id) pairs packed in one int64 (both < 2^31): a 1-D unique is
+            # several times faster than np.unique(axis=0).
+            packed, counts = np.unique(
+                (labels[both].astype(np.int64) << 32) | previous[both], return_counts=True
             )
+            pairs = np.stack([packed >> 32, packed & 0xFFFFFFFF], axis=1)
             # Best previous id per new segment and best new segment per previous id (ties: lower id).
             order = np.lexsort((pairs[:, 1], -counts, pairs[:, 0]))
             seg_sorted = pairs[order, 0]
@@ -186,7 +269,8 @@ class LiveSession:
         self._lock = threading.Lock()  # accumulator, frame lists, _fresh
         self._map = _MapState()
         self._selection: _Selection | None = None
-        self._mapped = 0  # frames the published map covers
+        self._mapped = 0  # fused frames the published map covers
+        self._covered = 0  # frames received (keyframes or not) the published map covers
         self._n_objects = self._n_points = 0
         self._updates = 0
         self._update_seconds = 0.0
@@ -209,17 +293,17 @@ class LiveSession:
             while True:
                 if self.cancel.is_set():
                     raise SceneCancelled(f"live scene {self.scene_id} handed back: the worker is stopping")
-                entries = self.frames.read(self.scene_id, after, count=8, block_ms=200)
+                entries = self.frames.read(self.scene_id, after, count=READ_FRAMES, block_ms=200)
                 if not entries:
                     if self.store.get_scene(self.scene_id) is None:
                         raise _Deleted()
+                    # The last frames' counts now, not when the map update in flight ends.
+                    self._write_stats()
                     if time.monotonic() - last_frame > self.config.idle_s:
                         self._on_idle()
                     continue
                 last_frame = time.monotonic()
-                frames = [e.frame for e in entries if e.frame is not None]
-                for prepared in self._pool.map(self._prepare, frames):  # in order
-                    self._integrate(prepared)
+                self._take([e.frame for e in entries if e.frame is not None])
                 if time.monotonic() - self._stats_at >= STATS_EVERY_S:
                     self._write_stats()
                 after = entries[-1].id
@@ -244,8 +328,8 @@ class LiveSession:
 
     # -- per frame ----------------------------------------------------------------------------------
     def _prepare(self, live: LiveFrame) -> _Prepared | str:
-        """Decode, back-project and voxel-reduce one frame (threads run this for the frames read
-        together); the error message for a frame the worker cannot use."""
+        """Decode, back-project and voxel-reduce one frame to fuse (threads run this for the frames
+        read together); the error message for a frame the worker cannot use."""
         ext = ".jpg" if live.color[:2] == b"\xff\xd8" else ".png"
         token = uuid.uuid4().hex
         color_path = self.folder / f"incoming-{token}-color{ext}"
@@ -269,32 +353,83 @@ class LiveSession:
         reduced = self.acc.reduce(world, rgb, pose[:3, 3])
         return _Prepared(live.meta.pose, color_path, depth_path, frame, reduced)
 
-    def _integrate(self, prepared: _Prepared | str) -> None:
-        """Put a prepared frame into the folder at the next position; fuse it if it is a keyframe on
-        the stride."""
+    def _plan(self, frames: list[LiveFrame]) -> list[stages.KeyframeGate | None]:
+        """Per frame, whether it is fused: the upload's frame choice (stages.select_frames: every
+        ``stride``-th position, then the keyframe test), decided from the poses alone; for a fused
+        frame, the keyframe gate once it is taken (None: not fused)."""
+        gate, position, out = copy.copy(self._keyframes), len(self.poses), []
+        for live in frames:
+            pose = np.array(live.meta.pose, dtype=np.float64).reshape(4, 4)
+            fused = position % self.params.stride == 0 and gate.keep(pose)
+            out.append(gate if fused else None)
+            if fused:
+                gate = copy.copy(gate)
+            position += 1
+        return out
+
+    def _take(self, frames: list[LiveFrame]) -> None:
+        """Integrate frames read together, in order. Only the frames to fuse are decoded, on the
+        pool, in parallel; the others go to the folder as sent (an upload of the folder never
+        decodes them either). A fused frame whose body is broken is skipped: it takes no position,
+        so the choice is made again for the frames after it."""
+        while frames:
+            plan = self._plan(frames)
+            jobs = [
+                self._pool.submit(self._prepare, f) if g else None for f, g in zip(frames, plan, strict=True)
+            ]
+            for k, (live, gate, job) in enumerate(zip(frames, plan, jobs, strict=True)):
+                if job is None:
+                    self._keep_unfused(live)
+                    continue
+                prepared = job.result()
+                if isinstance(prepared, str):
+                    self._reject(prepared)
+                    for later in jobs[k + 1 :]:  # decoded on a choice that no longer holds
+                        if later is not None and isinstance(done := later.result(), _Prepared):
+                            done.color_path.unlink()
+                            done.depth_path.unlink()
+                    frames = frames[k + 1 :]
+                    break
+                assert gate is not None
+                self._keyframes = gate
+                self._fuse(prepared)
+            else:
+                return
+
+    def _reject(self, message: str) -> None:
+        self.rejected += 1
+        self.last_error = f"frame {len(self.poses) + self.rejected - 1} of the stream: {message}"
+        log.warning("live scene %s: frame skipped: %s", self.scene_id, self.last_error)
+
+    def _keep_unfused(self, live: LiveFrame) -> None:
+        """A frame off the stride or not a keyframe: into the folder at the next position only."""
         position = len(self.poses)
-        if isinstance(prepared, str):
-            self.rejected += 1
-            self.last_error = f"frame {position + self.rejected - 1} of the stream: {prepared}"
-            log.warning("live scene %s: frame skipped: %s", self.scene_id, self.last_error)
-            return
+        ext = ".jpg" if live.color[:2] == b"\xff\xd8" else ".png"
+        (self.folder / "results" / f"frame{position:06d}{ext}").write_bytes(live.color)
+        (self.folder / "results" / f"depth{position:06d}.png").write_bytes(live.depth)
+        self.poses.append(live.meta.pose)
+
+    def _fuse(self, prepared: _Prepared) -> None:
+        """A decoded frame into the folder at the next position and into the voxel grid."""
+        position = len(self.poses)
         ext = prepared.color_path.suffix
         prepared.color_path.rename(self.folder / "results" / f"frame{position:06d}{ext}")
         prepared.depth_path.rename(self.folder / "results" / f"depth{position:06d}.png")
-        self.poses.append(prepared.pose)
-        # The upload's frame choice (stages.select_frames), decided as the frames come.
-        if position % self.params.stride or not self._keyframes.keep(prepared.frame.world_T_camera):
-            return
         frame = replace(prepared.frame, index=position)
         with self._lock:
             fused = len(self.frame_ids)
             self.acc.add_reduced(fused, prepared.reduced)
             self.frame_ids.append(position)
+            self.poses.append(prepared.pose)  # after frame_ids: live_stats reads them the other way
             self._fresh.append((fused, frame))
             del self._fresh[: -self.config.views_frames]
 
     # -- map updates --------------------------------------------------------------------------------
     def _update_loop(self) -> None:
+        try:  # the prompts' embeddings before the first frame comes, not in the first map's delay
+            self._selection = _Selection(self.encoder, self.params, self.store, self.config.prompt_template)
+        except OvsgError as e:  # e.g. an encoder replica down: the first update tries again
+            log.warning("live scene %s: prompts not encoded yet: %s", self.scene_id, e.message)
         while not self._stop_updates.is_set():
             started = time.monotonic()
             try:
@@ -307,24 +442,75 @@ class LiveSession:
                 log.warning("live scene %s: map update failed: %s", self.scene_id, e.message)
             except Exception:
                 log.exception("live scene %s: map update failed", self.scene_id)
-            self._stop_updates.wait(max(0.0, self.config.update_s - (time.monotonic() - started)))
+            took = time.monotonic() - started
+            rest = self.config.update_s - took
+            if self._reader_behind():  # the mapping must keep up; the map may lag and catch up
+                rest = max(rest, took)  # so the updates take at most half the time meanwhile
+            self._stop_updates.wait(max(0.0, rest))
+
+    def _reader_behind(self) -> bool:
+        """More frames wait in the log than BEHIND_READS reads take: a burst (or a reader that
+        cannot keep up), not the jitter of a stream that it keeps up with."""
+        waiting = self.frames.received(self.scene_id) - len(self.poses) - self.rejected
+        return waiting > BEHIND_READS * READ_FRAMES
 
     def _update(self) -> None:
         t = time.perf_counter()
         with self._lock:
             cloud, keys = self.acc.snapshot(list(self.frame_ids))
             fresh, self._fresh = self._fresh, []
-            mapped = len(self.frame_ids)
-        if len(cloud.points) < self.params.knn + 1:
-            return
-        seg = stages.segment(cloud, self.params)
+            mapped, covered = len(self.frame_ids), len(self.poses)
+        if len(cloud.points) >= self.params.knn + 1:
+            self._publish(t, cloud, keys, fresh, mapped, covered)
+
+    def _segment_grown(self, cloud, keys: np.ndarray) -> tuple[np.ndarray, int, np.ndarray, np.ndarray]:
+        """Stable id per point of the snapshot (-1: none), the next free id, which points the next
+        update treats as known, and which were segmented anew (the core). The chunks that gained
+        NEW_VOXELS_PER_CHUNK voxels since they were last segmented are segmented anew with a ring
+        around them; the rest is as published."""
+        point_chunks = chunk_keys(cloud.points)
+        known = previous_ids(self._map, keys, known=True)
+        chunks, gained = np.unique(point_chunks[~known], return_counts=True)
+        grown = chunks[gained >= NEW_VOXELS_PER_CHUNK]
+        core = np.isin(point_chunks, grown)
+        region = core | np.isin(point_chunks, with_neighbours(grown))
+        if np.count_nonzero(core) == 0 or np.count_nonzero(region) < self.params.knn + 1:
+            return previous_ids(self._map, keys), self._map.next_id, known, np.zeros(len(keys), dtype=bool)
+        sub = np.flatnonzero(region)
+        # The region as a cloud of its own (every per-point field cut; the block table is shared).
+        part = replace(
+            cloud,
+            points=cloud.points[sub],
+            colors=cloud.colors[sub],
+            view_dirs=cloud.view_dirs[sub],
+            block_of_point=cloud.block_of_point[sub],
+        )
+        seg = stages.segment(part, self.params)
+        log.debug("live scene %s: re-segmented %d of %d points", self.scene_id, len(sub), len(keys))
+        ids, next_id, settled = merge_region(
+            self._map, keys, core, region, seg.labels, self.params.min_segment_points
+        )
+        return ids, next_id, settled, core
+
+    def _publish(self, t: float, cloud, keys, fresh, mapped: int, covered: int) -> None:
+        point_ids, next_id, settled, core = self._segment_grown(cloud, keys)
+        t_segmented = time.perf_counter()
         self._give_way()
-        ids, next_id = stable_ids(self._map, keys, seg.labels, seg.n_segments)
+        # Objects numbered densely for the geometry and views; ``ids`` maps them to stable ids.
+        assigned = point_ids >= 0
+        ids, dense = np.unique(point_ids[assigned], return_inverse=True)
+        labels = np.full(len(point_ids), -1, dtype=np.int64)
+        labels[assigned] = dense
         if self._selection is None:
             self._selection = _Selection(self.encoder, self.params, self.store, self.config.prompt_template)
-        views, by_view = self._encode_views(cloud, seg.labels, ids, fresh)
-        point_ids = np.where(seg.labels >= 0, ids[np.maximum(seg.labels, 0)], -1)
-        geometry = stages.object_geometry(cloud.points, seg.labels, seg.n_segments)
+        # Views only of the objects this update changed (segmented anew) or that have none yet:
+        # an unchanged object keeps its best view, and the encoding follows what the map gained.
+        changed = np.isin(ids, point_ids[core]) | np.array(
+            [self._selection.accumulator.result(int(i)) is None for i in ids], dtype=bool
+        )
+        view_labels = np.where(labels >= 0, np.where(changed[np.maximum(labels, 0)], labels, -1), -1)
+        views, by_view = self._encode_views(cloud, view_labels, ids, fresh)
+        geometry = stages.object_geometry(cloud.points, labels, len(ids))
         nodes, features, thumbs = self._objects(geometry, ids, by_view)
         out = {
             artifacts.OBJECTS: artifacts.encode_objects(nodes),
@@ -336,13 +522,20 @@ class LiveSession:
         }
         # Only while live: a scene deleted or finished meanwhile keeps what it has.
         self.store.put_artifacts(self.scene_id, out, expect=SceneStatus.live)
-        self._map = _MapState(keys, point_ids, next_id, self._map.thumbnails)
-        self._mapped = mapped
+        # New voxels not segmented yet stay out of the state: they count towards their chunk's growth.
+        self._map = _MapState(keys[settled], point_ids[settled], next_id, self._map.thumbnails)
+        self._mapped, self._covered = mapped, covered
         self._n_objects, self._n_points = len(nodes), len(cloud.points)
         self._updates += 1
         self._update_seconds = time.perf_counter() - t
         log.debug(
-            "live scene %s: map of %d frames, %d objects, %d views", self.scene_id, mapped, len(nodes), views
+            "live scene %s: map of %d frames, %d objects, %d views in %.3f s (segmentation %.3f s)",
+            self.scene_id,
+            mapped,
+            len(nodes),
+            views,
+            self._update_seconds,
+            t_segmented - t,
         )
 
     def _give_way(self) -> None:
@@ -420,11 +613,17 @@ class LiveSession:
         return nodes, features.astype(np.float32), thumbs
 
     def live_stats(self) -> dict:
+        integrated = len(self.poses)  # first: a fused frame is in frame_ids before it is in poses
+        fused = len(self.frame_ids)
+        # A frame that is not fused adds nothing to the map: once the map covers every fused
+        # frame, it covers every frame integrated so far.
+        covered = integrated if fused and self._mapped == fused else self._covered
         return {
             "frames_received": self.frames.received(self.scene_id),
-            "frames_integrated": len(self.poses),
-            "frames_fused": len(self.frame_ids),
+            "frames_integrated": integrated,
+            "frames_fused": fused,
             "frames_mapped": self._mapped,
+            "frames_covered": covered,
             "frames_rejected": self.rejected,
             "n_objects": self._n_objects,
             "n_points": self._n_points,
