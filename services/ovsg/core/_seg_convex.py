@@ -39,7 +39,7 @@ def colour_apart(chroma, p, q, tol):
 @nb.njit(**_JIT)
 def boundary_edges(nbr, m, labels, n_labels, mergeable, xyz, normals):
     """Every kNN edge p -> q (q among p's first m) between two mergeable patches: (pair key,
-    convexity).
+    convexity, p, q).
 
     Key a * n_labels + b with a < b. Convexity (n_p - n_q) . (x_p - x_q) / |x_p - x_q|: > 0 where the
     surface bends away from the viewer (convex), < 0 into a concave crease (LCCP's criterion, Stein
@@ -48,6 +48,8 @@ def boundary_edges(nbr, m, labels, n_labels, mergeable, xyz, normals):
     n = nbr.shape[0]
     keys = np.empty(n * m, dtype=np.int64)
     convexity = np.empty(n * m, dtype=np.float32)
+    tails = np.empty(n * m, dtype=np.int32)
+    heads = np.empty(n * m, dtype=np.int32)
     e = 0
     for p in range(n):
         a = labels[p]
@@ -67,8 +69,9 @@ def boundary_edges(nbr, m, labels, n_labels, mergeable, xyz, normals):
             )
             keys[e] = min(a, b) * n_labels + max(a, b)
             convexity[e] = s / max(length, 1e-12)
+            tails[e], heads[e] = p, q
             e += 1
-    return keys[:e], convexity[:e]
+    return keys[:e], convexity[:e], tails[:e], heads[:e]
 
 
 @nb.njit(**_JIT)
