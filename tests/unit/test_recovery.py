@@ -14,7 +14,7 @@ from ovsg.cli import segment as segment_cli
 from ovsg.common.errors import InvalidInput
 from ovsg.common.schemas import SceneParams
 from ovsg.core import stages
-from ovsg.core.segmentation import segment_convex, segment_points
+from ovsg.core.segmentation import _stands_on, segment_convex, segment_points
 from ovsg.query.uploads import parse_params
 from tests.synthetic.clutter import CLUTTER, make_cluttered_room
 from tests.synthetic.recovery import fuse_scene, point_truth, recovery, structure_ids
@@ -123,6 +123,50 @@ def test_the_convex_segmenter_keeps_objects_whole_where_region_growing_splits_th
     assert convex.pieces <= {"clean": 1.1, "noisy": 1.5}[room], convex.summary()
     assert convex.unassigned <= 0.05 and convex.merged_into_structure == 0, convex.summary()
     assert paper.recovered <= 0.3 and paper.unassigned >= 0.3, paper.summary()  # the issue's finding
+
+
+def test_objects_in_their_supports_colour_are_not_glued_onto_it() -> None:
+    """A room with every object in the table's colour (a white mug on a white counter): step 7
+    must not join the bowl, vase, ball or small box to the table or side table they stand on."""
+    scene = with_sensor(make_cluttered_room(seed=0, same_colour=True), SENSOR, seed=0)
+    cloud = fuse_scene(scene, SceneParams().voxel_size)
+    truth, names = point_truth(scene, cloud.points), {o.id: o.name for o in scene.objects}
+    args = (cloud.points, cloud.view_dirs, cloud.colors)
+    score = recovery(truth, segment_convex(*args).labels, names, structure_ids(scene))
+    glued = recovery(truth, segment_convex(*args, part_standoff=None).labels, names, structure_ids(scene))
+    # Seed 0 noisy measured: 11 of 11 recovered (1.64 pieces); without the support test 9 of 11
+    # (bowl and vase inside the table's segment).
+    assert score.recovered >= 0.9 and score.pieces <= 1.7, score.summary()
+    assert score.unassigned <= 0.05 and score.merged_into_structure == 0, score.summary()
+    on_supports = {"ball", "bowl", "vase", "small_box"}
+    assert all(o.best_iou >= 0.5 for o in score.objects if o.name in on_supports), score.summary()
+    assert glued.recovered < score.recovered, glued.summary()
+
+
+def test_stands_on_tells_an_object_on_a_top_from_a_leg_under_it() -> None:
+    """The support test on its own: a plate at z = 0 seen from above (normals up), a blob above
+    it and a leg below it, each adjacent to the plate by edges to the plate's points nearest it."""
+    u, v = np.meshgrid(np.arange(20) * 0.01, np.arange(20) * 0.01)
+    plate = np.stack([u.ravel(), v.ravel(), np.zeros(u.size)], 1)
+    blob = np.array([0.1, 0.1, 0.05]) + 0.02 * np.random.default_rng(0).standard_normal((50, 3))
+    leg = np.column_stack([np.full(30, 0.05), np.full(30, 0.05), -np.arange(30) * 0.01 - 0.01])
+    xyz = np.concatenate([plate, blob, leg]).astype(np.float32)
+    normals = np.zeros_like(xyz)
+    normals[: len(plate), 2] = 1.0
+    normals[len(plate) :, 0] = 1.0  # the blob's and the leg's sides
+    labels = np.repeat([0, 1, 2], [len(plate), len(blob), len(leg)]).astype(np.int32)
+    n_labels = 4
+    tails, heads, keys = [], [], []
+    for label, first in ((1, len(plate)), (2, len(plate) + len(blob))):
+        for p in range(first, first + 5):
+            for q in np.argsort(np.linalg.norm(plate - xyz[p], axis=1))[:3]:
+                tails.append(p), heads.append(int(q)), keys.append(label)  # key 0 * n_labels + label
+    pairs, inverse, n_edges = np.unique(keys, return_inverse=True, return_counts=True)
+    edges = (inverse, np.array(tails), np.array(heads), n_edges)
+    up = np.array([0.0, 0.0, 1.0])
+    stands = _stands_on(pairs, n_labels, labels, edges, xyz, normals, up, 0.02)
+    assert stands.tolist() == [True, False]  # the blob stands on the plate, the leg does not
+    assert not _stands_on(pairs, n_labels, labels, edges, xyz, normals, -up, 0.02).any()  # seen from below
 
 
 def test_convex_segmenter_parts_stop_where_the_colour_changes() -> None:
