@@ -163,10 +163,11 @@ def test_stands_on_tells_an_object_on_a_top_from_a_leg_under_it() -> None:
                 tails.append(p), heads.append(int(q)), keys.append(label)  # key 0 * n_labels + label
     pairs, inverse, n_edges = np.unique(keys, return_inverse=True, return_counts=True)
     edges = (inverse, np.array(tails), np.array(heads), n_edges)
-    up = np.array([0.0, 0.0, 1.0])
-    stands = _stands_on(pairs, n_labels, labels, edges, xyz, normals, up, 0.02)
+    stands = _stands_on(pairs, n_labels, labels, edges, xyz, normals, 0.02)
     assert stands.tolist() == [True, False]  # the blob stands on the plate, the leg does not
-    assert not _stands_on(pairs, n_labels, labels, edges, xyz, normals, -up, 0.02).any()  # seen from below
+    normals[: len(plate)] *= -1  # the plate seen from below: now the leg is on its seen side
+    assert _stands_on(pairs, n_labels, labels, edges, xyz, normals, 0.02).tolist() == [False, True]
+    assert not _stands_on(pairs, n_labels, labels, edges, xyz, normals, 1.0).any()  # standoff 1 m
 
 
 def test_convex_segmenter_parts_stop_where_the_colour_changes() -> None:

@@ -31,10 +31,6 @@ from . import _seg_convex, _seg_growing, _seg_knn
 # Mean points per occupied grid cell that the cell size is tuned to (search speed only; the k-NN is
 # exact for any cell size). Measured on the 1 cm redkitchen cloud, see docs/segmentation.md.
 TARGET_POINTS_PER_CELL = 20.0
-# Step 7 of segment_convex: a support's contact faces up within this angle; the mean view
-# direction (see _up_from_views) must have at least this length to stand for up.
-SUPPORT_CONE_DEG = 35.0
-MIN_VIEW_AGREEMENT = 0.2
 _MAX_CELLS = 1 << 25  # dense cell index: 128 MB of int32 at most (see _grid for clouds that need more)
 
 
@@ -244,14 +240,14 @@ def _merge_convex(
     colour_tolerance: float = np.inf,
     brightness: np.ndarray | None = None,
     brightness_ratio: float = np.inf,
-    support: tuple[np.ndarray, float] | None = None,
+    support: float | None = None,
 ) -> np.ndarray:
     """labels (>= 0, or -1: none) with adjacent mergeable regions joined where at most concave_share
     of the >= min_edges kNN edges between them are concave (connected components); with
     smaller_at_most, only regions of at most that many points join, each its best neighbour; with
     chroma, only regions whose mean chromaticity is within colour_tolerance (L1), and with
     brightness (r + g + b per point), whose mean brightness is within brightness_ratio; with
-    support (up, standoff), not where the smaller stands on the larger (_stands_on)."""
+    support (a standoff), not where the smaller stands on the larger (_stands_on)."""
     n_labels = int(labels.max()) + 2  # the last stands for -1
     labels = np.where(labels < 0, n_labels - 1, labels).astype(np.int32)
     mergeable = np.append(mergeable, False)
@@ -263,7 +259,7 @@ def _merge_convex(
     merge = (n_edges >= min_edges) & (n_concave <= concave_share * n_edges)
     if support is not None:
         edges = (inverse, tails, heads, n_edges)
-        merge &= ~_stands_on(pairs, n_labels, labels, edges, xyz, normals, *support)
+        merge &= ~_stands_on(pairs, n_labels, labels, edges, xyz, normals, support)
     if chroma is not None:
         count = np.bincount(labels, minlength=n_labels).clip(min=1).astype(np.float64)
         mean = np.stack([np.bincount(labels, chroma[:, c], n_labels) for c in range(3)], 1) / count[:, None]
@@ -310,15 +306,15 @@ def _stands_on(
     edges: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
     xyz: np.ndarray,
     normals: np.ndarray,
-    up: np.ndarray,
     standoff: float,
 ) -> np.ndarray:
-    """Per pair of adjacent regions, whether the smaller stands on the larger: the larger's points
-    on the edges between them (its contact) face up (their median oriented normal within
-    SUPPORT_CONE_DEG of ``up``) and the smaller's centroid lies more than standoff above the
-    contact's level along that normal (a bowl on a table top; not a leg under it, nor one beside
-    a top's side face). Medians, not means: where the support's segment ran a little way up the
-    object, those contact points are curved and raised."""
+    """Per pair of adjacent regions, whether the smaller stands on the larger: the smaller's
+    centroid lies more than standoff in front of the larger's contact (its points on the edges
+    between them), along the contact's median oriented normal (the seen side: a bowl on a table
+    top, not a leg under it), and no farther from the contact's centre sideways than in front
+    (it sits over its contact; a leg running down past a top's side face, whose fillet tilts
+    the contact's normal, does not). Medians, not means: where the support's segment ran a little
+    way up the object, those contact points are curved and raised."""
     inverse, tails, heads, n_edges = edges
     a, b = pairs // n_labels, pairs % n_labels
     count = np.bincount(labels, minlength=n_labels)
@@ -327,23 +323,13 @@ def _stands_on(
     contact = np.where(labels[tails] == larger[inverse], tails, heads)  # each edge's point on the larger
     normal = np.stack([_group_median(inverse, normals[contact, c], n_edges) for c in range(3)], 1)
     normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
-    facing_up = normal @ up >= np.cos(np.radians(SUPPORT_CONE_DEG))
-    level = _group_median(inverse, np.einsum("ij,ij->i", xyz[contact], normal[inverse]), n_edges)
+    centre = np.stack([_group_median(inverse, xyz[contact, c], n_edges) for c in range(3)], 1)
     weight = count.clip(min=1).astype(np.float64)
     centroid = np.stack([np.bincount(labels, xyz[:, c], n_labels) for c in range(3)], 1) / weight[:, None]
-    height = np.einsum("ij,ij->i", centroid[smaller], normal) - level
-    return facing_up & (height > standoff)
-
-
-def _up_from_views(view_dirs: np.ndarray | None) -> np.ndarray | None:
-    """The world's up as the mean direction towards the cameras (they look down on most of what
-    they see: in the synthetic rooms within 6 degrees of up), or None where the directions do not
-    agree (no view_dirs, or views from all round)."""
-    if view_dirs is None:
-        return None
-    mean = np.asarray(view_dirs, dtype=np.float64).mean(axis=0)
-    length = float(np.linalg.norm(mean))
-    return mean / length if length >= MIN_VIEW_AGREEMENT else None
+    offset = centroid[smaller] - centre
+    height = np.einsum("ij,ij->i", offset, normal)
+    sideways = np.linalg.norm(offset - height[:, None] * normal, axis=1)
+    return (height > standoff) & (height >= sideways)
 
 
 def _leftover_segments(
@@ -539,8 +525,7 @@ def segment_convex(
             brightness = rgb.astype(np.float64).sum(axis=1)
             like = (part_colour_tolerance, brightness, part_brightness_ratio)
             part_vote = (concave_tolerance, part_concave_share, min_edges, part_points)
-            up = _up_from_views(view_dirs)
-            support = None if part_standoff is None or up is None else (up, part_standoff)
+            support = part_standoff
             merged = _merge_convex(
                 nbr, m, merged, ~structure, xyz, normals, *part_vote, chroma, *like, support
             )
