@@ -257,9 +257,6 @@ def _merge_convex(
     pairs, inverse, n_edges = np.unique(keys, return_inverse=True, return_counts=True)
     n_concave = np.bincount(inverse, weights=convexity < -concave_tolerance, minlength=len(pairs))
     merge = (n_edges >= min_edges) & (n_concave <= concave_share * n_edges)
-    if support is not None:
-        edges = (inverse, tails, heads, n_edges)
-        merge &= ~_stands_on(pairs, n_labels, labels, edges, xyz, normals, support)
     if chroma is not None:
         count = np.bincount(labels, minlength=n_labels).clip(min=1).astype(np.float64)
         mean = np.stack([np.bincount(labels, chroma[:, c], n_labels) for c in range(3)], 1) / count[:, None]
@@ -269,6 +266,18 @@ def _merge_convex(
             light = np.bincount(labels, brightness, n_labels) / count
             ratio = np.maximum(light[a], light[b]) / np.maximum(np.minimum(light[a], light[b]), 1.0)
             merge &= ratio <= brightness_ratio
+    if support is not None:
+        # Only the pairs still asked about, and their edges: the medians sort every edge.
+        asked = merge.copy()
+        if smaller_at_most is not None:
+            sizes = np.bincount(labels, minlength=n_labels)
+            asked &= np.minimum(sizes[pairs // n_labels], sizes[pairs % n_labels]) <= smaller_at_most
+        chosen = np.flatnonzero(asked)
+        renumbered = np.full(len(pairs), -1, dtype=np.int64)
+        renumbered[chosen] = np.arange(len(chosen))
+        on = asked[inverse]
+        edges = (renumbered[inverse[on]], tails[on], heads[on], n_edges[chosen])
+        merge[chosen] &= ~_stands_on(pairs[chosen], n_labels, labels, edges, xyz, normals, support)
     first, second = pairs[merge] // n_labels, pairs[merge] % n_labels
     if smaller_at_most is not None:
         # Each fragment joins its one best neighbour (most shared edges), so that a chain of
@@ -447,7 +456,12 @@ def segment_convex(
        mean brightness within part_brightness_ratio of theirs, where at most part_concave_share of
        the edges between them are concave (a leg meets the underside of its table top in a concave
        crease, a box stands on a table of another shade). One best neighbour each, so no chain
-       joins two large segments.
+       joins two large segments. Never where the smaller stands on the larger (_stands_on): its
+       centroid more than part_standoff in front of the larger's contact along the contact's
+       median oriented normal, and no farther sideways than in front. Objects stand on the seen
+       side of their support (a white mug on a white counter), parts hang from the hidden side
+       (legs under a top); a chair's back above its seat stands too, and stays a piece of its
+       own where steps 3 and 6 did not join it. None: no such test.
     Adjacency is always the 12 nearest neighbours. Labels: 0 = largest segment; -1 only for points
     with no segment within reach.
     """
