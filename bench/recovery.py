@@ -1,7 +1,7 @@
 """Object recovery: the "paper" segmenter (PCL's region growing) against "convex", side by side.
 
-    python bench/recovery.py [--seeds 0 1 2 3] [--objects] [--same-colour] [--redkitchen]
-                             [--png-dir DIR] [--skip-synthetic]
+    python bench/recovery.py [--seeds 0 1 2 3] [--objects] [--same-colour] [--no-support-too]
+                             [--redkitchen] [--png-dir DIR] [--skip-synthetic]
 
 Synthetic: the cluttered room of tests/synthetic/clutter.py per seed, clean and seen through the
 Kinect-like sensor model (tests/synthetic/sensor.py), fused by the pipeline's fusion at the default
@@ -9,6 +9,8 @@ Kinect-like sensor model (tests/synthetic/sensor.py), fused by the pipeline's fu
 IoU >= 0.5, pieces per object, share of object points unassigned, objects merged into floor/walls).
 With --same-colour also the same rooms with every object in the table's colour, where only shape
 can tell objects apart (the convex segmenter uses colour as a tie-breaker: this shows its cost).
+With --no-support-too also "convex-nosupport", the convex segmenter without step 7's support test
+(part_standoff=None), on the same clouds and in the redkitchen timing runs.
 Each segmenter runs with its default parameters (SceneParams' defaults, min_segment_points 50).
 Real: 7-Scenes redkitchen (../shared/data), every 5th frame, 1 cm voxel, depth cut at 4 m, fused
 by the pipeline's fusion: unassigned share, segments of >= 100 points, the largest segment's share
@@ -36,7 +38,7 @@ from ovsg.common.schemas import SceneParams  # noqa: E402
 from ovsg.core import stages  # noqa: E402
 from ovsg.core.fusion import FusedCloud  # noqa: E402
 from ovsg.core.relations import camera_up, estimate_up  # noqa: E402
-from ovsg.core.segmentation import Segmentation, warm_up  # noqa: E402
+from ovsg.core.segmentation import Segmentation, segment_convex, warm_up  # noqa: E402
 from tests.synthetic.clutter import make_cluttered_room  # noqa: E402
 from tests.synthetic.recovery import fuse_scene, point_truth, recovery, structure_ids  # noqa: E402
 from tests.synthetic.scene import with_sensor  # noqa: E402
@@ -47,9 +49,17 @@ REDKITCHEN = Path("/work/shared/data/7scenes-redkitchen")
 
 
 def segment(cloud: FusedCloud, segmenter: str) -> tuple[Segmentation, float]:
-    params = SceneParams(segmenter=segmenter)  # type: ignore[arg-type]
     start = time.perf_counter()
-    seg = stages.segment(cloud, params)
+    if segmenter == "convex-nosupport":  # not a SceneParams choice: the ablation of step 7's test
+        seg = segment_convex(
+            cloud.points,
+            cloud.view_dirs,
+            cloud.colors,
+            min_size=SceneParams().min_segment_points,
+            part_standoff=None,
+        )
+    else:
+        seg = stages.segment(cloud, SceneParams(segmenter=segmenter))  # type: ignore[arg-type]
     return seg, time.perf_counter() - start
 
 
@@ -72,9 +82,15 @@ def object_failures(score, truth: np.ndarray, labels: np.ndarray, names: dict[in
         )
 
 
-def synthetic(seeds: list[int], objects: bool, png_dir: Path | None, same_colour: bool = False) -> None:
+def synthetic(
+    seeds: list[int],
+    objects: bool,
+    png_dir: Path | None,
+    same_colour: bool = False,
+    segmenters: tuple[str, ...] = SEGMENTERS,
+) -> None:
     print(
-        f"{'room':14} {'segmenter':9} {'recovered':>9} {'pieces':>6} {'unassigned':>10} "
+        f"{'room':14} {'segmenter':16} {'recovered':>9} {'pieces':>6} {'unassigned':>10} "
         f"{'merged':>6} {'seconds':>7}"
     )
     rows: dict[tuple[bool, str], list] = {}
@@ -86,13 +102,13 @@ def synthetic(seeds: list[int], objects: bool, png_dir: Path | None, same_colour
             cloud = fuse_scene(scene, SceneParams().voxel_size)
             truth = point_truth(scene, cloud.points)
             names = {o.id: o.name for o in scene.objects}
-            for segmenter in SEGMENTERS:
+            for segmenter in segmenters:
                 seg, seconds = segment(cloud, segmenter)
                 score = recovery(truth, seg.labels, names, structure_ids(scene))
                 rows.setdefault((noisy, segmenter), []).append(score)
                 room = f"seed {seed} {'noisy' if noisy else 'clean'}"
                 print(
-                    f"{room:14} {segmenter:9} {score.recovered:9.0%} {score.pieces:6.2f} "
+                    f"{room:14} {segmenter:16} {score.recovered:9.0%} {score.pieces:6.2f} "
                     f"{score.unassigned:10.1%} {score.merged_into_structure:6d} {seconds:7.2f}"
                 )
                 if objects:
@@ -110,7 +126,7 @@ def synthetic(seeds: list[int], objects: bool, png_dir: Path | None, same_colour
     print("medians (and means of pieces) over seeds:")
     for (noisy, segmenter), scores in rows.items():
         print(
-            f"  {'noisy' if noisy else 'clean'} {segmenter:7}: recovered "
+            f"  {'noisy' if noisy else 'clean'} {segmenter:16}: recovered "
             f"{statistics.median(s.recovered for s in scores):.0%}, pieces "
             f"{statistics.median(s.pieces for s in scores):.2f} (mean "
             f"{statistics.mean(s.pieces for s in scores):.2f}), unassigned "
@@ -139,7 +155,7 @@ def top_down_png(
     Image.fromarray(image).save(path)
 
 
-def redkitchen(png_dir: Path | None) -> None:
+def redkitchen(png_dir: Path | None, segmenters: tuple[str, ...] = SEGMENTERS) -> None:
     from ovsg.core.datasets import open_dataset
 
     params = SceneParams(stride=5, voxel_size=0.01, depth_trunc=4.0)
@@ -152,18 +168,18 @@ def redkitchen(png_dir: Path | None) -> None:
         f"redkitchen: {len(plan.positions)} frames fused to {n:,} points "
         f"in {time.perf_counter() - start:.1f} s"
     )
-    seconds: dict[str, list[float]] = {s: [] for s in SEGMENTERS}
+    seconds: dict[str, list[float]] = {s: [] for s in segmenters}
     results: dict[str, Segmentation] = {}
     for _ in range(3):  # alternating, so that both see the same load on the shared cores
-        for segmenter in SEGMENTERS:
+        for segmenter in segmenters:
             results[segmenter], took = segment(cloud, segmenter)
             seconds[segmenter].append(took)
-    for segmenter in SEGMENTERS:
+    for segmenter in segmenters:
         seg = results[segmenter]
         sizes = np.bincount(seg.labels[seg.labels >= 0])
         times = ", ".join(f"{t:.2f}" for t in seconds[segmenter])
         print(
-            f"  {segmenter:7}: unassigned {seg.n_unassigned / n:.1%}, "
+            f"  {segmenter:16}: unassigned {seg.n_unassigned / n:.1%}, "
             f"{int((sizes >= 100).sum())} segments of >= 100 points ({seg.n_segments} in all), "
             f"largest {sizes.max() / n:.1%} of the scene, {statistics.median(seconds[segmenter]):.2f} s "
             f"(median of {times})"
@@ -185,19 +201,25 @@ def main() -> None:
     parser.add_argument("--skip-synthetic", action="store_true")
     parser.add_argument("--objects", action="store_true", help="print the objects not recovered whole")
     parser.add_argument(
+        "--no-support-too",
+        action="store_true",
+        help='also "convex-nosupport": the convex segmenter without step 7\'s support test',
+    )
+    parser.add_argument(
         "--same-colour",
         action="store_true",
         help="also the rooms with every object in the table's colour (shape alone tells them apart)",
     )
     args = parser.parse_args()
+    segmenters = (*SEGMENTERS, "convex-nosupport") if args.no_support_too else SEGMENTERS
     warm_up()
     if not args.skip_synthetic:
-        synthetic(args.seeds, args.objects, args.png_dir)
+        synthetic(args.seeds, args.objects, args.png_dir, segmenters=segmenters)
         if args.same_colour:
             print("every object in the table's colour:")
-            synthetic(args.seeds, args.objects, None, same_colour=True)
+            synthetic(args.seeds, args.objects, None, same_colour=True, segmenters=segmenters)
     if args.redkitchen:
-        redkitchen(args.png_dir)
+        redkitchen(args.png_dir, segmenters)
 
 
 if __name__ == "__main__":
