@@ -539,9 +539,8 @@ def segment_convex(
             brightness = rgb.astype(np.float64).sum(axis=1)
             like = (part_colour_tolerance, brightness, part_brightness_ratio)
             part_vote = (concave_tolerance, part_concave_share, min_edges, part_points)
-            support = part_standoff
             merged = _merge_convex(
-                nbr, m, merged, ~structure, xyz, normals, *part_vote, chroma, *like, support
+                nbr, m, merged, ~structure, xyz, normals, *part_vote, chroma, *like, part_standoff
             )
         raw = merged
         # Number the segments by decreasing size (each holds >= min_size: absorbing only adds).
