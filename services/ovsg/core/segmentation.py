@@ -240,16 +240,20 @@ def _merge_convex(
     colour_tolerance: float = np.inf,
     brightness: np.ndarray | None = None,
     brightness_ratio: float = np.inf,
+    support: float | None = None,
 ) -> np.ndarray:
     """labels (>= 0, or -1: none) with adjacent mergeable regions joined where at most concave_share
     of the >= min_edges kNN edges between them are concave (connected components); with
     smaller_at_most, only regions of at most that many points join, each its best neighbour; with
     chroma, only regions whose mean chromaticity is within colour_tolerance (L1), and with
-    brightness (r + g + b per point), whose mean brightness is within brightness_ratio."""
+    brightness (r + g + b per point), whose mean brightness is within brightness_ratio; with
+    support (a standoff), not where the smaller stands on the larger (_stands_on)."""
     n_labels = int(labels.max()) + 2  # the last stands for -1
     labels = np.where(labels < 0, n_labels - 1, labels).astype(np.int32)
     mergeable = np.append(mergeable, False)
-    keys, convexity = _seg_convex.boundary_edges(nbr, m, labels, n_labels, mergeable, xyz, normals)
+    keys, convexity, tails, heads = _seg_convex.boundary_edges(
+        nbr, m, labels, n_labels, mergeable, xyz, normals
+    )
     pairs, inverse, n_edges = np.unique(keys, return_inverse=True, return_counts=True)
     n_concave = np.bincount(inverse, weights=convexity < -concave_tolerance, minlength=len(pairs))
     merge = (n_edges >= min_edges) & (n_concave <= concave_share * n_edges)
@@ -262,6 +266,18 @@ def _merge_convex(
             light = np.bincount(labels, brightness, n_labels) / count
             ratio = np.maximum(light[a], light[b]) / np.maximum(np.minimum(light[a], light[b]), 1.0)
             merge &= ratio <= brightness_ratio
+    if support is not None:
+        # Only the pairs still asked about, and their edges: the medians sort every edge.
+        asked = merge.copy()
+        if smaller_at_most is not None:
+            sizes = np.bincount(labels, minlength=n_labels)
+            asked &= np.minimum(sizes[pairs // n_labels], sizes[pairs % n_labels]) <= smaller_at_most
+        chosen = np.flatnonzero(asked)
+        renumbered = np.full(len(pairs), -1, dtype=np.int64)
+        renumbered[chosen] = np.arange(len(chosen))
+        on = asked[inverse]
+        edges = (renumbered[inverse[on]], tails[on], heads[on], n_edges[chosen])
+        merge[chosen] &= ~_stands_on(pairs[chosen], n_labels, labels, edges, xyz, normals, support)
     first, second = pairs[merge] // n_labels, pairs[merge] % n_labels
     if smaller_at_most is not None:
         # Each fragment joins its one best neighbour (most shared edges), so that a chain of
@@ -282,6 +298,47 @@ def _merge_convex(
     out = component[labels].astype(np.int32)
     out[labels == n_labels - 1] = -1
     return out
+
+
+def _group_median(group: np.ndarray, values: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Per group 0..len(counts)-1 (each with counts[g] >= 1 members), the median of its values
+    (the upper one of an even count)."""
+    order = np.lexsort((values, group))
+    start = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    return values[order[start + counts // 2]]
+
+
+def _stands_on(
+    pairs: np.ndarray,
+    n_labels: int,
+    labels: np.ndarray,
+    edges: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    xyz: np.ndarray,
+    normals: np.ndarray,
+    standoff: float,
+) -> np.ndarray:
+    """Per pair of adjacent regions, whether the smaller stands on the larger: the smaller's
+    centroid lies more than standoff in front of the larger's contact (its points on the edges
+    between them), along the contact's median oriented normal (the seen side: a bowl on a table
+    top, not a leg under it), and no farther from the contact's centre sideways than in front
+    (it sits over its contact; a leg running down past a top's side face, whose fillet tilts
+    the contact's normal, does not). Medians, not means: where the support's segment ran a little
+    way up the object, those contact points are curved and raised."""
+    inverse, tails, heads, n_edges = edges
+    a, b = pairs // n_labels, pairs % n_labels
+    count = np.bincount(labels, minlength=n_labels)
+    larger = np.where(count[a] >= count[b], a, b)
+    smaller = a + b - larger
+    contact = np.where(labels[tails] == larger[inverse], tails, heads)  # each edge's point on the larger
+    normal = np.stack([_group_median(inverse, normals[contact, c], n_edges) for c in range(3)], 1)
+    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
+    centre = np.stack([_group_median(inverse, xyz[contact, c], n_edges) for c in range(3)], 1)
+    weight = count.clip(min=1).astype(np.float64)
+    centroid = np.stack([np.bincount(labels, xyz[:, c], n_labels) for c in range(3)], 1) / weight[:, None]
+    offset = centroid[smaller] - centre
+    height = np.einsum("ij,ij->i", offset, normal)
+    sideways = np.linalg.norm(offset - height[:, None] * normal, axis=1)
+    return (height > standoff) & (height >= sideways)
 
 
 def _leftover_segments(
@@ -359,6 +416,7 @@ def segment_convex(
     part_colour_tolerance: float = 0.05,
     part_brightness_ratio: float = 1.4,
     part_concave_share: float = 0.6,
+    part_standoff: float | None = 0.02,
     min_size: int = 50,
     threads: int | None = None,
 ) -> Segmentation:
@@ -398,7 +456,12 @@ def segment_convex(
        mean brightness within part_brightness_ratio of theirs, where at most part_concave_share of
        the edges between them are concave (a leg meets the underside of its table top in a concave
        crease, a box stands on a table of another shade). One best neighbour each, so no chain
-       joins two large segments.
+       joins two large segments. Never where the smaller stands on the larger (_stands_on): its
+       centroid more than part_standoff in front of the larger's contact along the contact's
+       median oriented normal, and no farther sideways than in front. Objects stand on the seen
+       side of their support (a white mug on a white counter), parts hang from the hidden side
+       (legs under a top); a chair's back above its seat stands too, and stays a piece of its
+       own where steps 3 and 6 did not join it. None: no such test.
     Adjacency is always the 12 nearest neighbours. Labels: 0 = largest segment; -1 only for points
     with no segment within reach.
     """
@@ -476,7 +539,9 @@ def segment_convex(
             brightness = rgb.astype(np.float64).sum(axis=1)
             like = (part_colour_tolerance, brightness, part_brightness_ratio)
             part_vote = (concave_tolerance, part_concave_share, min_edges, part_points)
-            merged = _merge_convex(nbr, m, merged, ~structure, xyz, normals, *part_vote, chroma, *like)
+            merged = _merge_convex(
+                nbr, m, merged, ~structure, xyz, normals, *part_vote, chroma, *like, part_standoff
+            )
         raw = merged
         # Number the segments by decreasing size (each holds >= min_size: absorbing only adds).
         assigned = raw >= 0
