@@ -21,8 +21,12 @@ _GOLDEN = np.uint64(0x9E3779B97F4A7C15)  # Fibonacci hashing: spreads neighbouri
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
-def _slot(key: np.int64, shift: np.uint64) -> np.int64:
-    return np.int64((np.uint64(key) * _GOLDEN) >> shift)
+def _find_slot(table_keys: np.ndarray, key: np.int64, shift: np.uint64, mask: int) -> np.int64:
+    """The slot holding ``key``, or the empty one where it belongs (linear probing)."""
+    s = np.int64((np.uint64(key) * _GOLDEN) >> shift)
+    while table_keys[s] != key and table_keys[s] != _EMPTY:
+        s = (s + 1) & mask
+    return s
 
 
 @nb.njit(cache=True, nogil=True)
@@ -33,9 +37,7 @@ def grid_table(grid_keys: np.ndarray, log2: int) -> tuple[np.ndarray, np.ndarray
     mask = (1 << log2) - 1
     shift = np.uint64(64 - log2)
     for r in range(len(grid_keys)):
-        s = _slot(grid_keys[r], shift)
-        while table_keys[s] != _EMPTY:
-            s = (s + 1) & mask
+        s = _find_slot(table_keys, grid_keys[r], shift, mask)  # keys are unique: an empty slot
         table_keys[s] = grid_keys[r]
         table_row[s] = r
     return table_keys, table_row
@@ -140,9 +142,7 @@ def _reduce_pixels(
         if key == last_key:  # image neighbours mostly share a voxel: skip the probe
             v = last_voxel
         else:
-            s = _slot(key, shift)
-            while table_keys[s] != key and table_keys[s] != _EMPTY:
-                s = (s + 1) & mask
+            s = _find_slot(table_keys, key, shift, mask)
             if table_keys[s] == _EMPTY:
                 table_keys[s] = key
                 table_voxel[s] = m
@@ -180,9 +180,7 @@ def grid_insert(
     shift = np.uint64(64 - log2)
     for j in range(len(keys)):
         key = keys[j]
-        s = _slot(key, shift)
-        while table_keys[s] != key and table_keys[s] != _EMPTY:
-            s = (s + 1) & mask
+        s = _find_slot(table_keys, key, shift, mask)
         if table_keys[s] == _EMPTY:
             table_keys[s] = key
             table_row[s] = n_rows
