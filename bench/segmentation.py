@@ -64,9 +64,10 @@ def write_pcd(
 
 def build_pcl_program(workdir: Path, source: Path = PCL_SOURCE, packages: list[str] = PCL_PACKAGES) -> Path:
     """``source`` (a bench/pcl/*.cpp) compiled against the system's PCL into ``workdir``, unless
-    the binary there is newer than the source."""
+    the binary there is newer than the source and the headers beside it."""
     binary = workdir / f"pcl_{source.stem}"
-    if binary.exists() and binary.stat().st_mtime > source.stat().st_mtime:
+    newest_source = max(f.stat().st_mtime for f in [source, *source.parent.glob("*.h")])
+    if binary.exists() and binary.stat().st_mtime > newest_source:
         return binary
     if shutil.which("pkg-config") is None or subprocess.run(["pkg-config", "--exists", *packages]).returncode:
         sys.exit("PCL not found: apt-get install -y libpcl-dev pkg-config g++")

@@ -29,15 +29,10 @@
 #include <string>
 #include <vector>
 
+#include "peak_rss.h"
+
 using PointT = pcl::PointXYZRGBA;
 
-// Peak resident set of this process image in MB (VmHWM; ru_maxrss would include a forking parent).
-static double peak_rss_mb() {
-  std::ifstream status("/proc/self/status");
-  for (std::string line; std::getline(status, line);)
-    if (line.rfind("VmHWM:", 0) == 0) return std::stod(line.substr(6)) / 1024.0;
-  return -1.0;
-}
 
 int main(int argc, char** argv) {
   if (argc < 5) {
